@@ -1,0 +1,132 @@
+//! Argument conversion: numpy arrays of the right dtype are borrowed without a copy; other
+//! array-likes of a compatible kind are converted once; anything else is an `InputError`
+//! naming the argument.
+
+use numpy::{Element, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+
+use crate::error::input_error;
+
+static NUMPY: PyOnceLock<Py<PyModule>> = PyOnceLock::new();
+
+/// The dtypes the binding reads.
+#[derive(Clone, Copy)]
+pub enum Kind {
+    /// float64; any float dtype is accepted and converted.
+    F64,
+    /// float32; any float dtype is accepted and converted.
+    F32,
+    /// int64; any integer dtype is accepted and converted.
+    I64,
+    /// bool only.
+    Bool,
+}
+
+impl Kind {
+    fn numpy_kinds(self) -> &'static str {
+        match self {
+            // Integer pixel boxes and integer scores convert exactly enough; bools do not.
+            Kind::F64 | Kind::F32 => "fiu",
+            Kind::I64 => "iu",
+            Kind::Bool => "b",
+        }
+    }
+    fn dtype(self) -> &'static str {
+        match self {
+            Kind::F64 => "float64",
+            Kind::F32 => "float32",
+            Kind::I64 => "int64",
+            Kind::Bool => "bool",
+        }
+    }
+}
+
+/// A C-contiguous read-only view of `obj` as `T`, with `shape` checked when given
+/// (`None` entries accept any length).
+pub fn array<'py, T: Element>(
+    obj: &Bound<'py, PyAny>,
+    argument: &str,
+    kind: Kind,
+    shape: Option<&[Option<usize>]>,
+) -> PyResult<PyReadonlyArrayDyn<'py, T>> {
+    let py = obj.py();
+    let np = NUMPY.get_or_try_init(py, || py.import("numpy").map(Bound::unbind))?.bind(py);
+    let arr = np
+        .call_method1("asarray", (obj,))
+        .map_err(|e| input_error(py, format!("{argument}: not an array ({e})")))?;
+    let dtype = arr.getattr("dtype")?;
+    let found_kind: String = dtype.getattr("kind")?.extract()?;
+    // An empty list has dtype float64 under numpy.asarray: any empty array is accepted.
+    let size: usize = arr.getattr("size")?.extract()?;
+    if size > 0 && !kind.numpy_kinds().contains(found_kind.as_str()) {
+        return Err(input_error(
+            py,
+            format!(
+                "{argument}: expected dtype {}, got {}",
+                kind.dtype(),
+                dtype.str()?
+            ),
+        ));
+    }
+    let arr = np.call_method1("ascontiguousarray", (arr, kind.dtype()))?;
+    let view: PyReadonlyArrayDyn<'py, T> = arr.extract().map_err(|e| {
+        input_error(py, format!("{argument}: cannot be read as {} ({e})", kind.dtype()))
+    })?;
+    if let Some(expected) = shape {
+        let actual = view.shape();
+        let fits = actual.len() == expected.len()
+            && actual
+                .iter()
+                .zip(expected)
+                .all(|(a, e)| e.is_none_or(|e| e == *a));
+        if !fits {
+            let want: Vec<String> = expected
+                .iter()
+                .map(|e| e.map_or("N".to_string(), |v| v.to_string()))
+                .collect();
+            return Err(input_error(
+                py,
+                format!(
+                    "{argument}: expected shape ({}), got ({})",
+                    want.join(", "),
+                    actual.iter().map(|a| a.to_string()).collect::<Vec<_>>().join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(view)
+}
+
+/// The contiguous data of a view (always contiguous after [`array`]).
+pub fn slice<'a, T: Element>(view: &'a PyReadonlyArrayDyn<'_, T>) -> &'a [T] {
+    view.as_slice().expect("array() returns C-contiguous arrays")
+}
+
+/// A seed: `None` or an int in `0..2**64`.
+pub fn seed(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    match obj {
+        None => Ok(None),
+        Some(o) if o.is_none() => Ok(None),
+        Some(o) => o
+            .extract::<u64>()
+            .map(Some)
+            .map_err(|_| input_error(py, format!("seed: expected None or an int in 0..2**64, got {}", o.repr().map(|r| r.to_string()).unwrap_or_default()))),
+    }
+}
+
+/// A non-negative integer argument.
+pub fn count(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<usize> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(input_error(py, format!("{argument}: expected an int, got a bool")));
+    }
+    obj.extract::<usize>().map_err(|_| {
+        input_error(
+            py,
+            format!(
+                "{argument}: expected a non-negative int, got {}",
+                obj.repr().map(|r| r.to_string()).unwrap_or_default()
+            ),
+        )
+    })
+}

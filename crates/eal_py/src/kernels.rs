@@ -1,0 +1,167 @@
+//! `discrepancy`, `discrepancy_batch`, `ccms`, `kmedoids`.
+
+use eal_core::ccms::{self as core_ccms, Objects};
+use eal_core::discrepancy::{self as core_disc, Buffer, Detections, Ignore, Rect};
+use eal_core::kmedoids as core_kmedoids;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::convert::{self, Kind};
+use crate::error::{input_error, run_detached};
+
+fn rects(data: &[f64]) -> &[Rect] {
+    // SAFETY-free reinterpretation: chunk the flat (N, 4) data into fixed arrays.
+    let (chunks, rest) = data.as_chunks::<4>();
+    debug_assert!(rest.is_empty());
+    chunks
+}
+
+fn rect_arg(obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Rect> {
+    let view = convert::array::<f64>(obj, argument, Kind::F64, Some(&[Some(4)]))?;
+    let s = convert::slice(&view);
+    Ok([s[0], s[1], s[2], s[3]])
+}
+
+fn ignore_arg(py: Python<'_>, min_size: f64, border: f64) -> PyResult<Ignore> {
+    let ignore = Ignore { min_size, border };
+    ignore.validate().map_err(|e| crate::error::to_py(py, e))?;
+    Ok(ignore)
+}
+
+/// See `eal.discrepancy`.
+#[pyfunction]
+#[pyo3(signature = (boxes_a, classes_a, boxes_b, classes_b, region_a, region_b, min_size = 24.0, border = 16.0))]
+#[allow(clippy::too_many_arguments)]
+pub fn discrepancy(
+    py: Python<'_>,
+    boxes_a: &Bound<'_, PyAny>,
+    classes_a: &Bound<'_, PyAny>,
+    boxes_b: &Bound<'_, PyAny>,
+    classes_b: &Bound<'_, PyAny>,
+    region_a: &Bound<'_, PyAny>,
+    region_b: &Bound<'_, PyAny>,
+    min_size: f64,
+    border: f64,
+) -> PyResult<u32> {
+    let ba = convert::array::<f64>(boxes_a, "boxes_a", Kind::F64, Some(&[None, Some(4)]))?;
+    let ca = convert::array::<i64>(classes_a, "classes_a", Kind::I64, Some(&[None]))?;
+    let bb = convert::array::<f64>(boxes_b, "boxes_b", Kind::F64, Some(&[None, Some(4)]))?;
+    let cb = convert::array::<i64>(classes_b, "classes_b", Kind::I64, Some(&[None]))?;
+    let (ra, rb) = (rect_arg(region_a, "region_a")?, rect_arg(region_b, "region_b")?);
+    let ignore = ignore_arg(py, min_size, border)?;
+    let a = Detections {
+        boxes: rects(convert::slice(&ba)),
+        classes: convert::slice(&ca),
+    };
+    let b = Detections {
+        boxes: rects(convert::slice(&bb)),
+        classes: convert::slice(&cb),
+    };
+    run_detached(py, || core_disc::pair(&a, &b, &ra, &rb, ignore))
+}
+
+/// See `eal.discrepancy_batch`.
+#[pyfunction]
+#[pyo3(signature = (boxes, classes, offsets, pairs, regions_a, regions_b, min_size = 24.0, border = 16.0, frame_size = None))]
+#[allow(clippy::too_many_arguments)]
+pub fn discrepancy_batch<'py>(
+    py: Python<'py>,
+    boxes: &Bound<'py, PyAny>,
+    classes: &Bound<'py, PyAny>,
+    offsets: &Bound<'py, PyAny>,
+    pairs: &Bound<'py, PyAny>,
+    regions_a: &Bound<'py, PyAny>,
+    regions_b: &Bound<'py, PyAny>,
+    min_size: f64,
+    border: f64,
+    frame_size: Option<(f64, f64)>,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
+    let boxes = convert::array::<f64>(boxes, "boxes", Kind::F64, Some(&[None, Some(4)]))?;
+    let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
+    let offsets = convert::array::<i64>(offsets, "offsets", Kind::I64, Some(&[None]))?;
+    let pairs = convert::array::<i64>(pairs, "pairs", Kind::I64, Some(&[None, Some(2)]))?;
+    let p = pairs.shape()[0];
+    let ra = convert::array::<f64>(regions_a, "regions_a", Kind::F64, Some(&[Some(p), Some(4)]))?;
+    let rb = convert::array::<f64>(regions_b, "regions_b", Kind::F64, Some(&[Some(p), Some(4)]))?;
+    let ignore = ignore_arg(py, min_size, border)?;
+    let buffer = Buffer {
+        boxes: rects(convert::slice(&boxes)),
+        classes: convert::slice(&classes),
+        offsets: convert::slice(&offsets),
+    };
+    let (pair_list, _) = convert::slice(&pairs).as_chunks::<2>();
+    let (ra, rb) = (rects(convert::slice(&ra)), rects(convert::slice(&rb)));
+    let out = run_detached(py, || {
+        core_disc::batch(&buffer, pair_list, ra, rb, ignore, frame_size)
+    })?;
+    let per_pair: Vec<i64> = out.pairs.iter().map(|&v| v as i64).collect();
+    Ok((PyArray1::from_vec(py, per_pair), PyArray1::from_vec(py, out.frames)))
+}
+
+/// See `eal.ccms`.
+#[pyfunction]
+#[pyo3(signature = (classes, scores, features, offsets, min_score = 0.05))]
+pub fn ccms<'py>(
+    py: Python<'py>,
+    classes: &Bound<'py, PyAny>,
+    scores: &Bound<'py, PyAny>,
+    features: &Bound<'py, PyAny>,
+    offsets: &Bound<'py, PyAny>,
+    min_score: f32,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
+    let n = classes.len();
+    let scores = convert::array::<f32>(scores, "scores", Kind::F32, Some(&[Some(n)]))?;
+    let features = convert::array::<f32>(features, "features", Kind::F32, Some(&[Some(n), None]))?;
+    let offsets = convert::array::<i64>(offsets, "offsets", Kind::I64, Some(&[None]))?;
+    let m = offsets.len().saturating_sub(1);
+    let objects = Objects {
+        classes: convert::slice(&classes),
+        scores: convert::slice(&scores),
+        features: convert::slice(&features),
+        dim: features.shape()[1],
+        offsets: convert::slice(&offsets),
+    };
+    let matrix = run_detached(py, || core_ccms::ccms(&objects, min_score))?;
+    PyArray1::from_vec(py, matrix).reshape([m, m])
+}
+
+/// See `eal.kmedoids`.
+#[pyfunction]
+#[pyo3(signature = (similarity, k, fixed = None, seed = None, max_iter = 100))]
+pub fn kmedoids<'py>(
+    py: Python<'py>,
+    similarity: &Bound<'py, PyAny>,
+    k: &Bound<'py, PyAny>,
+    fixed: Option<&Bound<'py, PyAny>>,
+    seed: Option<&Bound<'py, PyAny>>,
+    max_iter: i64,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>)> {
+    let sim = convert::array::<f32>(similarity, "similarity", Kind::F32, Some(&[None, None]))?;
+    let (m, m2) = (sim.shape()[0], sim.shape()[1]);
+    if m != m2 {
+        return Err(input_error(py, format!("similarity: expected a square matrix, got ({m}, {m2})")));
+    }
+    let k = convert::count(py, k, "k")?;
+    let max_iter = usize::try_from(max_iter)
+        .map_err(|_| input_error(py, format!("max_iter: must be >= 0, got {max_iter}")))?;
+    let fixed: Vec<usize> = match fixed {
+        None => Vec::new(),
+        Some(f) if f.is_none() => Vec::new(),
+        Some(f) => {
+            let view = convert::array::<i64>(f, "fixed", Kind::I64, Some(&[None]))?;
+            convert::slice(&view)
+                .iter()
+                .map(|&v| {
+                    usize::try_from(v)
+                        .map_err(|_| input_error(py, format!("fixed: point {v} is negative")))
+                })
+                .collect::<PyResult<_>>()?
+        }
+    };
+    let seed = convert::seed(py, seed)?;
+    let data = convert::slice(&sim);
+    let c = run_detached(py, || core_kmedoids::kmedoids(data, m, k, &fixed, seed, max_iter))?;
+    let as_i64 = |v: Vec<usize>| v.into_iter().map(|x| x as i64).collect::<Vec<i64>>();
+    Ok((PyArray1::from_vec(py, as_i64(c.medoids)), PyArray1::from_vec(py, as_i64(c.labels))))
+}

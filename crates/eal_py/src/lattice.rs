@@ -1,0 +1,318 @@
+//! `Lattice`, `Plan` and `plan`.
+
+use eal_core::lattice::{Action, Lattice as CoreLattice};
+use eal_core::planner::{self, Candidates};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyString;
+
+use crate::convert::{self, Kind};
+use crate::error::{input_error, run_detached, to_py};
+
+type StateTuple = (usize, usize, usize, usize);
+
+/// The state lattice of a house (see `eal.Lattice` for the documentation).
+#[pyclass(module = "eal._eal", frozen)]
+pub struct Lattice {
+    pub inner: CoreLattice,
+}
+
+impl Lattice {
+    fn tuple(&self, index: usize) -> StateTuple {
+        let s = self.inner.state(index);
+        (s.i, s.j, s.yaw, s.pitch)
+    }
+
+    /// A state argument: a flat index or a 4-tuple `(i, j, yaw, pitch)`.
+    fn state_arg(&self, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<usize> {
+        let py = obj.py();
+        let named = |e: eal_core::EalError| to_py(py, prefix(e, argument));
+        if let Ok(flat) = obj.extract::<i64>() {
+            return self.inner.checked_flat(flat).map_err(named);
+        }
+        match obj.extract::<[i64; 4]>() {
+            Ok(coords) => self.inner.checked_index(coords).map_err(named),
+            Err(_) => Err(input_error(
+                py,
+                format!(
+                    "{argument}: expected a flat index or a 4-tuple (i, j, yaw, pitch), got {}",
+                    obj.repr().map(|r| r.to_string()).unwrap_or_default()
+                ),
+            )),
+        }
+    }
+}
+
+fn prefix(err: eal_core::EalError, argument: &str) -> eal_core::EalError {
+    match err {
+        eal_core::EalError::InvalidInput { message, .. } => {
+            eal_core::EalError::invalid(argument, message)
+        }
+        other => other,
+    }
+}
+
+#[pymethods]
+impl Lattice {
+    #[new]
+    #[pyo3(signature = (reachable, n_yaw = 8, n_pitch = 4))]
+    fn new(py: Python<'_>, reachable: &Bound<'_, PyAny>, n_yaw: i64, n_pitch: i64) -> PyResult<Self> {
+        let mask = convert::array::<bool>(reachable, "reachable", Kind::Bool, Some(&[None, None]))?;
+        let (h, w) = (mask.shape()[0], mask.shape()[1]);
+        let to_count = |v: i64, name: &str| {
+            usize::try_from(v).map_err(|_| input_error(py, format!("{name}: must be >= 0, got {v}")))
+        };
+        let inner = CoreLattice::new(
+            convert::slice(&mask).to_vec(),
+            h,
+            w,
+            to_count(n_yaw, "n_yaw")?,
+            to_count(n_pitch, "n_pitch")?,
+        )
+        .map_err(|e| to_py(py, e))?;
+        Ok(Lattice { inner })
+    }
+
+    /// `(H, W, n_yaw, n_pitch)`.
+    #[getter]
+    fn shape(&self) -> StateTuple {
+        let l = &self.inner;
+        (l.height(), l.width(), l.n_yaw(), l.n_pitch())
+    }
+    #[getter]
+    fn height(&self) -> usize {
+        self.inner.height()
+    }
+    #[getter]
+    fn width(&self) -> usize {
+        self.inner.width()
+    }
+    #[getter]
+    fn n_yaw(&self) -> usize {
+        self.inner.n_yaw()
+    }
+    #[getter]
+    fn n_pitch(&self) -> usize {
+        self.inner.n_pitch()
+    }
+    #[getter]
+    fn n_states(&self) -> usize {
+        self.inner.n_states()
+    }
+    /// A copy of the `(H, W)` reachable mask.
+    #[getter]
+    fn reachable<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let flat = PyArray1::from_slice(py, self.inner.reachable_mask());
+        flat.reshape([self.inner.height(), self.inner.width()])
+            .map(|a| a.into_any())
+    }
+
+    fn index(&self, state: &Bound<'_, PyAny>) -> PyResult<usize> {
+        self.state_arg(state, "state")
+    }
+
+    fn state(&self, index: &Bound<'_, PyAny>) -> PyResult<StateTuple> {
+        Ok(self.tuple(self.state_arg(index, "index")?))
+    }
+
+    fn is_reachable(&self, state: &Bound<'_, PyAny>) -> PyResult<bool> {
+        Ok(self.inner.state_reachable(self.state_arg(state, "state")?))
+    }
+
+    fn transitions(&self, state: &Bound<'_, PyAny>) -> PyResult<Vec<(u8, usize)>> {
+        let s = self.state_arg(state, "state")?;
+        Ok(self.inner.transitions(s).map(|(a, n)| (a.id(), n)).collect())
+    }
+
+    fn step(&self, py: Python<'_>, state: &Bound<'_, PyAny>, action: i64) -> PyResult<usize> {
+        let s = self.state_arg(state, "state")?;
+        let a = Action::from_id(action).map_err(|e| to_py(py, e))?;
+        Ok(self.inner.step(s, a).unwrap_or(s))
+    }
+
+    fn reachable_states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        let states: Vec<i64> = self
+            .inner
+            .reachable_states()
+            .into_iter()
+            .map(|s| s as i64)
+            .collect();
+        PyArray1::from_vec(py, states)
+    }
+
+    fn states_of<'py>(&self, py: Python<'py>, indices: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let view = convert::array::<i64>(indices, "indices", Kind::I64, Some(&[None]))?;
+        let mut out = Vec::with_capacity(view.len() * 4);
+        for &flat in convert::slice(&view) {
+            let s = self.inner.checked_flat(flat).map_err(|e| to_py(py, prefix(e, "indices")))?;
+            let (i, j, y, p) = self.tuple(s);
+            out.extend([i as i64, j as i64, y as i64, p as i64]);
+        }
+        PyArray1::from_vec(py, out).reshape([view.len(), 4])
+    }
+
+    fn indices_of<'py>(&self, py: Python<'py>, states: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let view = convert::array::<i64>(states, "states", Kind::I64, Some(&[None, Some(4)]))?;
+        let data = convert::slice(&view);
+        let out = data
+            .chunks_exact(4)
+            .map(|c| {
+                self.inner
+                    .checked_index([c[0], c[1], c[2], c[3]])
+                    .map(|s| s as i64)
+                    .map_err(|e| to_py(py, prefix(e, "states")))
+            })
+            .collect::<PyResult<Vec<i64>>>()?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+
+    fn __repr__(&self) -> String {
+        let l = &self.inner;
+        let reachable = l.reachable_mask().iter().filter(|r| **r).count();
+        format!(
+            "Lattice(H={}, W={}, n_yaw={}, n_pitch={}, reachable_cells={reachable})",
+            l.height(),
+            l.width(),
+            l.n_yaw(),
+            l.n_pitch()
+        )
+    }
+}
+
+/// The answer of `plan` (see `eal.Plan`).
+#[pyclass(module = "eal._eal", frozen)]
+pub struct Plan {
+    destination: StateTuple,
+    destination_index: usize,
+    path: Vec<StateTuple>,
+    path_indices: Vec<usize>,
+    actions: Vec<u32>,
+    alpha: Vec<f64>,
+    candidates: Vec<StateTuple>,
+    cost: f64,
+}
+
+#[pymethods]
+impl Plan {
+    #[getter]
+    fn destination(&self) -> StateTuple {
+        self.destination
+    }
+    #[getter]
+    fn destination_index(&self) -> usize {
+        self.destination_index
+    }
+    #[getter]
+    fn path(&self) -> Vec<StateTuple> {
+        self.path.clone()
+    }
+    #[getter]
+    fn path_indices(&self) -> Vec<usize> {
+        self.path_indices.clone()
+    }
+    #[getter]
+    fn actions(&self) -> Vec<u32> {
+        self.actions.clone()
+    }
+    #[getter]
+    fn alpha<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.alpha)
+    }
+    #[getter]
+    fn candidates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let flat: Vec<i64> = self
+            .candidates
+            .iter()
+            .flat_map(|&(i, j, y, p)| [i as i64, j as i64, y as i64, p as i64])
+            .collect();
+        PyArray1::from_vec(py, flat).reshape([self.candidates.len(), 4])
+    }
+    #[getter]
+    fn cost(&self) -> f64 {
+        self.cost
+    }
+    fn __len__(&self) -> usize {
+        self.path.len()
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "Plan(destination={:?}, steps={}, cost={:.4}, candidates={})",
+            self.destination,
+            self.path.len(),
+            self.cost,
+            self.candidates.len()
+        )
+    }
+}
+
+/// See `eal.plan`.
+#[pyfunction]
+#[pyo3(signature = (lattice, ucb, visited, start, candidates = None, seed = None))]
+pub fn plan(
+    py: Python<'_>,
+    lattice: &Bound<'_, PyAny>,
+    ucb: &Bound<'_, PyAny>,
+    visited: &Bound<'_, PyAny>,
+    start: &Bound<'_, PyAny>,
+    candidates: Option<&Bound<'_, PyAny>>,
+    seed: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Plan> {
+    let lattice = lattice
+        .cast::<Lattice>()
+        .map_err(|_| input_error(py, "lattice: expected an eal.Lattice"))?
+        .get();
+    let l = &lattice.inner;
+    let ucb = convert::array::<f64>(
+        ucb,
+        "ucb",
+        Kind::F64,
+        Some(&[Some(l.height()), Some(l.width()), Some(l.n_yaw()), Some(l.n_pitch())]),
+    )?;
+    let visited = convert::array::<bool>(
+        visited,
+        "visited",
+        Kind::Bool,
+        Some(&[Some(l.height()), Some(l.width())]),
+    )?;
+    let start = lattice.state_arg(start, "start")?;
+    let seed = convert::seed(py, seed)?;
+    let candidates = match candidates {
+        None => Candidates::Random { n: 50, seed },
+        Some(c) if c.is_none() => Candidates::Random { n: 50, seed },
+        Some(c) if c.is_instance_of::<PyString>() => {
+            let text: String = c.extract()?;
+            if text != "all" {
+                return Err(input_error(
+                    py,
+                    format!("candidates: expected an int, an array of states or \"all\", got {text:?}"),
+                ));
+            }
+            Candidates::All
+        }
+        Some(c) if c.extract::<i64>().is_ok() && !c.hasattr("shape")? => {
+            Candidates::Random { n: convert::count(py, c, "candidates")?, seed }
+        }
+        Some(c) => {
+            let view = convert::array::<i64>(c, "candidates", Kind::I64, Some(&[None, Some(4)]))?;
+            let list = convert::slice(&view)
+                .chunks_exact(4)
+                .map(|s| l.checked_index([s[0], s[1], s[2], s[3]]))
+                .collect::<Result<Vec<usize>, _>>()
+                .map_err(|e| to_py(py, prefix(e, "candidates")))?;
+            Candidates::Given(list)
+        }
+    };
+    let (ucb_slice, visited_slice) = (convert::slice(&ucb), convert::slice(&visited));
+    let p = run_detached(py, || planner::plan(l, ucb_slice, visited_slice, start, candidates))?;
+    let tuple = |s: usize| lattice.tuple(s);
+    Ok(Plan {
+        destination: tuple(p.destination),
+        destination_index: p.destination,
+        path: p.path.iter().map(|&s| tuple(s)).collect(),
+        path_indices: p.path,
+        actions: p.actions.into_iter().map(u32::from).collect(),
+        alpha: p.alpha,
+        candidates: p.candidates.iter().map(|&s| tuple(s)).collect(),
+        cost: p.cost,
+    })
+}

@@ -1,0 +1,37 @@
+"""eal: embodied active learning for object detection.
+
+A robot adapts its object detector to a new environment under two budgets at once:
+navigation steps and annotations. The hot kernels (the path-aware planner on the state
+lattice, Prediction Discrepancy, CCMS, k-medoids) are Rust, re-exported here from the private
+extension ``eal._eal``; the orchestration (overlap regions, selection, features) is Python.
+"""
+
+from __future__ import annotations
+
+from eal._eal import (
+    Lattice,
+    Plan,
+    ccms,
+    discrepancy,
+    discrepancy_batch,
+    kmedoids,
+    plan,
+)
+from eal._eal import __version__ as __version__
+from eal.actions import Action
+from eal.errors import EalError, InputError, PlanningError
+
+__all__ = [
+    "Action",
+    "EalError",
+    "InputError",
+    "Lattice",
+    "Plan",
+    "PlanningError",
+    "__version__",
+    "ccms",
+    "discrepancy",
+    "discrepancy_batch",
+    "kmedoids",
+    "plan",
+]

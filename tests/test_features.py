@@ -1,0 +1,62 @@
+"""The frozen box encoder for CCMS: a local ResNet file, or the detector's backbone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import eal
+
+torch = pytest.importorskip("torch")
+torchvision = pytest.importorskip("torchvision")
+
+from eal.features import BoxEncoder, make_encoder  # noqa: E402
+
+
+def _frames():
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 255, (128, 160, 3), dtype=np.uint8) for _ in range(2)]
+    boxes = [np.array([[10, 10, 60, 50], [80, 20, 150, 120]], np.float32),
+             np.zeros((0, 4), np.float32)]
+    return images, boxes
+
+
+def test_resnet_from_a_local_file(tmp_path):
+    torch.manual_seed(0)
+    path = tmp_path / "resnet18.pt"
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), path)
+    enc = make_encoder(path, None)
+    assert enc.source.startswith("resnet18:")
+    images, boxes = _frames()
+    feats = enc.encode(images, boxes)
+    assert [f.shape for f in feats] == [(2, 256), (0, 256)]
+    assert feats[0].dtype == np.float32 and np.all(np.isfinite(feats[0]))
+    # A box's feature depends on what is inside it.
+    other = enc.encode([images[1]], [boxes[0]])[0]
+    assert not np.allclose(feats[0], other)
+
+
+def test_bad_resnet_file(tmp_path):
+    with pytest.raises(eal.InputError, match="does not exist"):
+        make_encoder(tmp_path / "missing.pt", None)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(eal.InputError, match="cannot load"):
+        make_encoder(bad, None)
+    with pytest.raises(eal.InputError):
+        make_encoder(None, None)
+
+
+def test_detector_backbone_fallback(tmp_path, monkeypatch):
+    pytest.importorskip("ultralytics")
+    from ultralytics.nn.tasks import DetectionModel
+
+    model = DetectionModel("yolov5nu.yaml", nc=4, verbose=False)
+    enc = BoxEncoder.from_yolo(model, "yolov5nu")
+    assert enc.source == "detector-backbone:yolov5nu" and enc.stride == 16
+    images, boxes = _frames()
+    feats = enc.encode(images, boxes)
+    assert feats[0].shape == (2, enc.dim) and feats[1].shape == (0, enc.dim)
+    # Frozen: encoding never changes the detector.
+    assert all(not p.requires_grad for p in enc.backbone.parameters())
+    assert any(p.requires_grad for p in model.parameters())
