@@ -6,7 +6,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 os.environ.setdefault("YOLO_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import tempfile  # noqa: E402
+import tempfile
 
 # ultralytics writes its settings here; a fresh folder keeps tests off the user's settings.
 os.environ.setdefault("YOLO_CONFIG_DIR", tempfile.mkdtemp(prefix="eal-yolo-"))

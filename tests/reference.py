@@ -17,13 +17,13 @@ MOVE_OFFSET = {0: 0, 3: 2, 1: 4, 2: 6}  # MoveAhead, MoveRight, MoveBack, MoveLe
 
 
 def flat(shape, s):
-    h, w, ny, npitch = shape
+    _, w, ny, npitch = shape
     i, j, y, p = s
     return ((i * w + j) * ny + y) * npitch + p
 
 
 def unflat(shape, k):
-    h, w, ny, npitch = shape
+    _, w, ny, npitch = shape
     p = k % npitch
     k //= npitch
     y = k % ny

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import reference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import eal
-from eal.detections import Detections
 from eal.consistency import frame_discrepancy, neighbour_pairs
+from eal.detections import Detections
 from eal.overlap import Camera, action_regions, homography_overlap
+
+import reference
 
 FULL = (0.0, 0.0, 640.0, 640.0)
 
@@ -137,7 +138,7 @@ def test_bad_batch_input():
     full = np.array([FULL])
     with pytest.raises(eal.InputError, match="offsets"):
         eal.discrepancy_batch(boxes, classes, [0, 2], [[0, 0]], full, full)
-    with pytest.raises(eal.InputError, match="outside 0..1"):
+    with pytest.raises(eal.InputError, match=r"outside 0\.\.1"):
         eal.discrepancy_batch(boxes, classes, [0, 1], [[0, 1]], full, full)
     with pytest.raises(eal.InputError, match="leaves the 320 x 320 frame"):
         eal.discrepancy_batch(boxes, classes, [0, 1], [[0, 0]], full, full,
@@ -167,7 +168,7 @@ def test_every_action_has_a_region_and_inverse_mirrors_it():
     assert up_a[3] == pytest.approx(320 + 320 * np.tan(np.radians(15)))
     ahead_a, ahead_b = action_regions(eal.Action.MOVE_AHEAD, cam, depth_m=1.5, step_m=0.25)
     assert ahead_b == cam.full and ahead_a[2] - ahead_a[0] == pytest.approx(640 * 1.25 / 1.5)
-    left_a, left_b = action_regions(eal.Action.MOVE_LEFT, cam)
+    _, left_b = action_regions(eal.Action.MOVE_LEFT, cam)
     assert left_b[0] == pytest.approx(320 * 0.25 / 1.5)
     assert action_regions(eal.Action.ROTATE_LEFT, Camera(hfov_deg=40.0)) is None
     with pytest.raises(eal.InputError):

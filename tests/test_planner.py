@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
-import reference
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import eal
+
+import reference
 
 
 @st.composite

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import reference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import eal
 from eal.selection import FrameObjects, select
+
+import reference
 
 
 @st.composite

@@ -106,7 +106,9 @@ class BoxEncoder:
             state = torch.load(path, map_location="cpu", weights_only=True)
             net.load_state_dict(state)
         except Exception as err:  # a bad checkpoint names its file, never a bare traceback
-            raise InputError(f"features: cannot load {arch} weights from {str(path)!r}: {err}") from err
+            raise InputError(
+                f"features: cannot load {arch} weights from {str(path)!r}: {err}"
+            ) from err
         trunk = torch.nn.Sequential(net.conv1, net.bn1, net.relu, net.maxpool,
                                     net.layer1, net.layer2, net.layer3)
         return cls(trunk, 16, f"{arch}:{path}", normalize=True)

@@ -38,7 +38,9 @@ class Camera:
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
-            raise InputError(f"camera: image size must be positive, got {self.width} x {self.height}")
+            raise InputError(
+                f"camera: image size must be positive, got {self.width} x {self.height}"
+            )
         for name, fov in (("hfov_deg", self.hfov_deg), ("vfov_deg", self.vfov_deg)):
             if not 0.0 < fov < 180.0:
                 raise InputError(f"camera: {name} must be in (0, 180), got {fov}")

@@ -80,10 +80,7 @@ fn validate(objects: &Objects, min_score: f32) -> Result<()> {
 
 fn prepare(objects: &Objects, m: usize, min_score: f32) -> Image {
     let dim = objects.dim;
-    let (lo, hi) = (
-        objects.offsets[m] as usize,
-        objects.offsets[m + 1] as usize,
-    );
+    let (lo, hi) = (objects.offsets[m] as usize, objects.offsets[m + 1] as usize);
     let mut valid: Vec<usize> = (lo..hi)
         .filter(|&k| objects.scores[k] > min_score)
         .collect();
@@ -93,7 +90,11 @@ fn prepare(objects: &Objects, m: usize, min_score: f32) -> Image {
     let mut groups: Vec<(i64, usize, usize)> = Vec::new();
     for (row, &k) in valid.iter().enumerate() {
         let f = &objects.features[k * dim..(k + 1) * dim];
-        let norm = f.iter().map(|v| (*v as f64) * (*v as f64)).sum::<f64>().sqrt();
+        let norm = f
+            .iter()
+            .map(|v| (*v as f64) * (*v as f64))
+            .sum::<f64>()
+            .sqrt();
         let inv = if norm > 0.0 { (1.0 / norm) as f32 } else { 0.0 };
         features.extend(f.iter().map(|v| v * inv));
         scores.push(objects.scores[k]);
@@ -132,7 +133,13 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Both directions of the pair's matching similarity, `(S(i -> j), S(j -> i))`.
-fn directed(a: &Image, b: &Image, dim: usize, best_a: &mut Vec<f32>, best_b: &mut Vec<f32>) -> (f64, f64) {
+fn directed(
+    a: &Image,
+    b: &Image,
+    dim: usize,
+    best_a: &mut Vec<f32>,
+    best_b: &mut Vec<f32>,
+) -> (f64, f64) {
     best_a.clear();
     best_a.resize(a.scores.len(), -1.0);
     best_b.clear();
@@ -146,16 +153,15 @@ fn directed(a: &Image, b: &Image, dim: usize, best_a: &mut Vec<f32>, best_b: &mu
         } else if cb < ca {
             gb += 1;
         } else {
-            for p in sa..ea {
-                let fa = &a.features[p * dim..(p + 1) * dim];
-                for q in sb..eb {
-                    let cos = dot(fa, &b.features[q * dim..(q + 1) * dim]);
-                    if cos > best_a[p] {
-                        best_a[p] = cos;
-                    }
-                    if cos > best_b[q] {
-                        best_b[q] = cos;
-                    }
+            let rows_b = &b.features[sb * dim..eb * dim];
+            for (fa, best_p) in a.features[sa * dim..ea * dim]
+                .chunks_exact(dim)
+                .zip(&mut best_a[sa..ea])
+            {
+                for (fb, best_q) in rows_b.chunks_exact(dim).zip(&mut best_b[sb..eb]) {
+                    let cos = dot(fa, fb);
+                    *best_p = best_p.max(cos);
+                    *best_q = best_q.max(cos);
                 }
             }
             ga += 1;
@@ -239,7 +245,7 @@ mod tests {
         assert_eq!(s[1], -1.0);
         assert_eq!(s[2], -1.0);
         assert_eq!(s[2 * 4 + 3], 1.0);
-        assert_eq!(s[4 + 0], -1.0);
+        assert_eq!(s[4], -1.0);
     }
 
     #[test]

@@ -58,11 +58,7 @@ pub fn validate_detections(d: &Detections, argument: &str) -> Result<()> {
     if d.boxes.len() != d.classes.len() {
         return Err(EalError::invalid(
             argument,
-            format!(
-                "{} boxes but {} classes",
-                d.boxes.len(),
-                d.classes.len()
-            ),
+            format!("{} boxes but {} classes", d.boxes.len(), d.classes.len()),
         ));
     }
     for (k, b) in d.boxes.iter().enumerate() {
@@ -110,7 +106,13 @@ pub fn validate_region(r: &Rect, argument: &str, frame: Option<(f64, f64)>) -> R
 }
 
 /// Per class: (restricted boxes, of which ignorable).
-fn restricted_counts(d: &Detections, region: &Rect, ignore: Ignore, counts: &mut HashMap<i64, [u32; 4]>, side: usize) {
+fn restricted_counts(
+    d: &Detections,
+    region: &Rect,
+    ignore: Ignore,
+    counts: &mut HashMap<i64, [u32; 4]>,
+    side: usize,
+) {
     for (b, &c) in d.boxes.iter().zip(d.classes) {
         let cx = 0.5 * (b[0] + b[2]);
         let cy = 0.5 * (b[1] + b[3]);
@@ -168,7 +170,14 @@ pub fn pair(
     validate_region(region_a, "region_a", None)?;
     validate_region(region_b, "region_b", None)?;
     ignore.validate()?;
-    Ok(pair_unchecked(a, b, region_a, region_b, ignore, &mut HashMap::new()))
+    Ok(pair_unchecked(
+        a,
+        b,
+        region_a,
+        region_b,
+        ignore,
+        &mut HashMap::new(),
+    ))
 }
 
 /// The predictions of a whole collection buffer in flat arrays: frame `m` owns rows
@@ -339,7 +348,14 @@ mod tests {
         let apple_b = [120.0, 110.0, 220.0, 210.0];
         let a = [apple_a, pot_a];
         let b = [apple_b];
-        let v = pair(&d(&a, &[0, 1]), &d(&b, &[0]), &FULL, &FULL, Ignore::default()).unwrap();
+        let v = pair(
+            &d(&a, &[0, 1]),
+            &d(&b, &[0]),
+            &FULL,
+            &FULL,
+            Ignore::default(),
+        )
+        .unwrap();
         assert_eq!(v, 1);
     }
 
@@ -358,29 +374,78 @@ mod tests {
         // Three mugs in A (one small), one in B: 2 unmatched, 1 of them ignorable.
         let a = [big, big, small];
         let b = [big];
-        let v = pair(&d(&a, &[2, 2, 2]), &d(&b, &[2]), &FULL, &FULL, Ignore::default()).unwrap();
+        let v = pair(
+            &d(&a, &[2, 2, 2]),
+            &d(&b, &[2]),
+            &FULL,
+            &FULL,
+            Ignore::default(),
+        )
+        .unwrap();
         assert_eq!(v, 1);
         // A box outside the region does not count at all.
         let left_half = [0.0, 0.0, 320.0, 640.0];
         let right = [[500.0, 100.0, 600.0, 200.0]];
-        let v = pair(&d(&right, &[1]), &d(&[], &[]), &left_half, &FULL, Ignore::default()).unwrap();
+        let v = pair(
+            &d(&right, &[1]),
+            &d(&[], &[]),
+            &left_half,
+            &FULL,
+            Ignore::default(),
+        )
+        .unwrap();
         assert_eq!(v, 0);
         // Near the region's edge: ignorable.
         let edge = [[0.0, 100.0, 100.0, 200.0]];
-        let v = pair(&d(&edge, &[1]), &d(&[], &[]), &FULL, &FULL, Ignore::default()).unwrap();
+        let v = pair(
+            &d(&edge, &[1]),
+            &d(&[], &[]),
+            &FULL,
+            &FULL,
+            Ignore::default(),
+        )
+        .unwrap();
         assert_eq!(v, 0);
     }
 
     #[test]
     fn bad_input_is_an_error() {
         let bad = [[10.0, 0.0, 5.0, 5.0]];
-        assert!(pair(&d(&bad, &[0]), &d(&[], &[]), &FULL, &FULL, Ignore::default()).is_err());
+        assert!(pair(
+            &d(&bad, &[0]),
+            &d(&[], &[]),
+            &FULL,
+            &FULL,
+            Ignore::default()
+        )
+        .is_err());
         let nan = [[f64::NAN, 0.0, 5.0, 5.0]];
-        assert!(pair(&d(&nan, &[0]), &d(&[], &[]), &FULL, &FULL, Ignore::default()).is_err());
+        assert!(pair(
+            &d(&nan, &[0]),
+            &d(&[], &[]),
+            &FULL,
+            &FULL,
+            Ignore::default()
+        )
+        .is_err());
         let ok = [[0.0, 0.0, 5.0, 5.0]];
-        assert!(pair(&d(&ok, &[0, 1]), &d(&[], &[]), &FULL, &FULL, Ignore::default()).is_err());
+        assert!(pair(
+            &d(&ok, &[0, 1]),
+            &d(&[], &[]),
+            &FULL,
+            &FULL,
+            Ignore::default()
+        )
+        .is_err());
         let outside = [-5.0, 0.0, 5.0, 5.0];
-        assert!(pair(&d(&[], &[]), &d(&[], &[]), &outside, &FULL, Ignore::default()).is_err());
+        assert!(pair(
+            &d(&[], &[]),
+            &d(&[], &[]),
+            &outside,
+            &FULL,
+            Ignore::default()
+        )
+        .is_err());
     }
 
     #[test]
@@ -404,8 +469,24 @@ mod tests {
         .unwrap();
         assert_eq!(out.pairs, vec![2, 1]);
         assert_eq!(out.frames, vec![1.5, 2.0, 1.0]);
-        assert!(batch(&buffer, &[[0, 3]], &[FULL], &[FULL], Ignore::default(), None).is_err());
+        assert!(batch(
+            &buffer,
+            &[[0, 3]],
+            &[FULL],
+            &[FULL],
+            Ignore::default(),
+            None
+        )
+        .is_err());
         let too_big = [0.0, 0.0, 700.0, 640.0];
-        assert!(batch(&buffer, &[[0, 1]], &[too_big], &[FULL], Ignore::default(), Some((640.0, 640.0))).is_err());
+        assert!(batch(
+            &buffer,
+            &[[0, 1]],
+            &[too_big],
+            &[FULL],
+            Ignore::default(),
+            Some((640.0, 640.0))
+        )
+        .is_err());
     }
 }

@@ -61,7 +61,7 @@ impl Action {
     }
 
     /// For moves, the heading offset in eighths of a turn (Ahead 0, Right +2, Back +4, Left -2).
-    fn move_offset_eighths(self) -> Option<usize> {
+    pub fn move_offset_eighths(self) -> Option<usize> {
         match self {
             Action::MoveAhead => Some(0),
             Action::MoveRight => Some(2),
@@ -294,6 +294,34 @@ impl Lattice {
         }
     }
 
+    /// Per cell, a bitmask of the headings (eighths of a turn) a move may take from it,
+    /// and the flat-index offset of a move along each heading: the planner's fast path.
+    pub fn move_tables(&self) -> (Vec<u8>, [isize; 8]) {
+        let mut masks = vec![0u8; self.height * self.width];
+        for i in 0..self.height {
+            for j in 0..self.width {
+                if !self.reachable[i * self.width + j] {
+                    continue;
+                }
+                let (ii, jj) = (i as isize, j as isize);
+                for (h, &(di, dj)) in HEADINGS.iter().enumerate() {
+                    let (ni, nj) = (ii + di, jj + dj);
+                    let legal = self.cell_reachable(ni, nj)
+                        && (di == 0
+                            || dj == 0
+                            || (self.cell_reachable(ni, jj) && self.cell_reachable(ii, nj)));
+                    if legal {
+                        masks[i * self.width + j] |= 1 << h;
+                    }
+                }
+            }
+        }
+        let per_cell = self.states_per_cell() as isize;
+        let w = self.width as isize;
+        let deltas = HEADINGS.map(|(di, dj)| (di * w + dj) * per_cell);
+        (masks, deltas)
+    }
+
     /// The legal `(action, next_state)` pairs of a state, in action-id order.
     pub fn transitions(&self, index: usize) -> impl Iterator<Item = (Action, usize)> + '_ {
         let s = self.state(index);
@@ -333,7 +361,14 @@ mod tests {
     #[test]
     fn headings_follow_the_convention() {
         let l = open(5, 5, 8, 1);
-        let at = |yaw| l.index(State { i: 2, j: 2, yaw, pitch: 0 });
+        let at = |yaw| {
+            l.index(State {
+                i: 2,
+                j: 2,
+                yaw,
+                pitch: 0,
+            })
+        };
         let cell = |idx: usize| (l.state(idx).i, l.state(idx).j);
         assert_eq!(cell(l.step(at(0), Action::MoveAhead).unwrap()), (3, 2));
         assert_eq!(cell(l.step(at(1), Action::MoveAhead).unwrap()), (3, 3));
@@ -342,14 +377,24 @@ mod tests {
         assert_eq!(cell(l.step(at(0), Action::MoveRight).unwrap()), (2, 3));
         assert_eq!(cell(l.step(at(0), Action::MoveLeft).unwrap()), (2, 1));
         let l4 = open(5, 5, 4, 1);
-        let s = l4.index(State { i: 2, j: 2, yaw: 1, pitch: 0 });
+        let s = l4.index(State {
+            i: 2,
+            j: 2,
+            yaw: 1,
+            pitch: 0,
+        });
         assert_eq!(l4.state(l4.step(s, Action::MoveAhead).unwrap()).j, 3);
     }
 
     #[test]
     fn rotations_wrap_and_pitch_does_not() {
         let l = open(1, 1, 4, 3);
-        let s = l.index(State { i: 0, j: 0, yaw: 0, pitch: 0 });
+        let s = l.index(State {
+            i: 0,
+            j: 0,
+            yaw: 0,
+            pitch: 0,
+        });
         assert_eq!(l.state(l.step(s, Action::RotateLeft).unwrap()).yaw, 3);
         assert_eq!(l.step(s, Action::LookUp), None);
         let down = l.step(s, Action::LookDown).unwrap();
@@ -364,7 +409,12 @@ mod tests {
         // . #
         // . .   yaw 1 from (0,0) heads to (1,1); (0,1) is a wall.
         let l = Lattice::new(vec![true, false, true, true], 2, 2, 8, 1).unwrap();
-        let s = l.index(State { i: 0, j: 0, yaw: 1, pitch: 0 });
+        let s = l.index(State {
+            i: 0,
+            j: 0,
+            yaw: 1,
+            pitch: 0,
+        });
         assert_eq!(l.step(s, Action::MoveAhead), None);
     }
 

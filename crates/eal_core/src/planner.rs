@@ -80,10 +80,7 @@ impl PartialOrd for Entry {
 }
 impl Ord for Entry {
     fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .key
-            .cmp(&self.key)
-            .then(other.state.cmp(&self.state))
+        other.key.cmp(&self.key).then(other.state.cmp(&self.state))
     }
 }
 
@@ -102,15 +99,34 @@ pub fn plan(
     let candidates = resolve_candidates(lattice, start, candidates)?;
     let scale = if hi > lo { 1.0 / (hi - lo) } else { 0.0 };
     let per_cell = lattice.states_per_cell();
-    let weight = |s: usize| {
-        if visited[s / per_cell] {
-            1.0
-        } else {
-            (1.0 - (ucb[s] - lo) * scale) / 2.0
-        }
-    };
-
     let n = lattice.n_states();
+    // Entering costs, precomputed once so that the search does no division per edge.
+    let mut weight = vec![0.0f64; n];
+    for (cell, _) in lattice
+        .reachable_mask()
+        .iter()
+        .enumerate()
+        .filter(|(_, &r)| r)
+    {
+        for s in cell * per_cell..(cell + 1) * per_cell {
+            weight[s] = if visited[cell] {
+                1.0
+            } else {
+                (1.0 - (ucb[s] - lo) * scale) / 2.0
+            };
+        }
+    }
+    let (move_masks, move_deltas) = lattice.move_tables();
+    let (n_yaw, n_pitch) = (lattice.n_yaw(), lattice.n_pitch());
+    let yaw_to_eighths = 8 / n_yaw;
+    let moves = [
+        Action::MoveAhead,
+        Action::MoveBack,
+        Action::MoveLeft,
+        Action::MoveRight,
+    ]
+    .map(|a| (a, a.move_offset_eighths().unwrap_or(0)));
+
     let mut key = vec![
         Key {
             cost: f64::INFINITY,
@@ -132,6 +148,8 @@ pub fn plan(
         }
     }
 
+    // A lazy heap: a state is pushed again when its label improves; stale entries are
+    // skipped when popped (an indexed decrease-key heap measured slower here).
     let mut heap = BinaryHeap::new();
     key[start] = Key {
         cost: 0.0,
@@ -154,16 +172,16 @@ pub fn plan(
                 break;
             }
         }
-        let coords = lattice.state(s);
-        for action in Action::ALL {
-            let Some(next) = lattice.step_from(coords, s, action) else {
-                continue;
-            };
+        let cell = s / per_cell;
+        let within = s - cell * per_cell;
+        let yaw = within / n_pitch;
+        let pitch = within - yaw * n_pitch;
+        let mut relax = |next: usize, action: Action| {
             if settled[next] {
-                continue;
+                return;
             }
             let candidate = Key {
-                cost: k.cost + weight(next),
+                cost: k.cost + weight[next],
                 steps: k.steps + 1,
                 neg_ucb_sum: k.neg_ucb_sum - ucb[next],
             };
@@ -176,6 +194,32 @@ pub fn plan(
                     state: next as u32,
                 });
             }
+        };
+        // In action-id order, as Lattice::step would enumerate them.
+        let mask = move_masks[cell];
+        for (action, offset) in moves {
+            let heading = (yaw * yaw_to_eighths + offset) % 8;
+            if mask & (1 << heading) != 0 {
+                relax((s as isize + move_deltas[heading]) as usize, action);
+            }
+        }
+        let left = if yaw == 0 {
+            s + (n_yaw - 1) * n_pitch
+        } else {
+            s - n_pitch
+        };
+        relax(left, Action::RotateLeft);
+        let right = if yaw + 1 == n_yaw {
+            s - (n_yaw - 1) * n_pitch
+        } else {
+            s + n_pitch
+        };
+        relax(right, Action::RotateRight);
+        if pitch > 0 {
+            relax(s - 1, Action::LookUp);
+        }
+        if pitch + 1 < n_pitch {
+            relax(s + 1, Action::LookDown);
         }
     }
 
@@ -258,8 +302,9 @@ fn validate(lattice: &Lattice, ucb: &[f64], visited: &[bool], start: usize) -> R
         .enumerate()
         .filter(|(_, &r)| r)
     {
-        for s in cell * per_cell..(cell + 1) * per_cell {
-            let v = ucb[s];
+        let first = cell * per_cell;
+        for (offset, &v) in ucb[first..first + per_cell].iter().enumerate() {
+            let s = first + offset;
             if !v.is_finite() {
                 return Err(EalError::invalid(
                     "ucb",
@@ -276,7 +321,11 @@ fn validate(lattice: &Lattice, ucb: &[f64], visited: &[bool], start: usize) -> R
     Ok((lo, hi))
 }
 
-fn resolve_candidates(lattice: &Lattice, start: usize, candidates: Candidates) -> Result<Vec<usize>> {
+fn resolve_candidates(
+    lattice: &Lattice,
+    start: usize,
+    candidates: Candidates,
+) -> Result<Vec<usize>> {
     match candidates {
         Candidates::All => Ok(lattice.reachable_states()),
         Candidates::Given(list) => {
@@ -324,8 +373,18 @@ mod tests {
         let l = corridor();
         let ucb = vec![0.0; l.n_states()];
         let visited = vec![false; 6];
-        let start = l.index(State { i: 0, j: 0, yaw: 1, pitch: 0 });
-        let dest = l.index(State { i: 0, j: 4, yaw: 1, pitch: 0 });
+        let start = l.index(State {
+            i: 0,
+            j: 0,
+            yaw: 1,
+            pitch: 0,
+        });
+        let dest = l.index(State {
+            i: 0,
+            j: 4,
+            yaw: 1,
+            pitch: 0,
+        });
         let p = plan(&l, &ucb, &visited, start, Candidates::Given(vec![dest])).unwrap();
         assert_eq!(p.path.len(), 4);
         assert!(p.actions.iter().all(|&a| a == Action::MoveAhead.id()));
@@ -343,16 +402,45 @@ mod tests {
     fn prefers_high_ucb_and_ties_go_to_the_first_candidate() {
         let l = corridor();
         let mut ucb = vec![0.0; l.n_states()];
-        let far = l.index(State { i: 0, j: 5, yaw: 1, pitch: 0 });
+        let far = l.index(State {
+            i: 0,
+            j: 5,
+            yaw: 1,
+            pitch: 0,
+        });
         ucb[far] = 10.0;
-        let near = l.index(State { i: 0, j: 1, yaw: 1, pitch: 0 });
-        let start = l.index(State { i: 0, j: 0, yaw: 1, pitch: 0 });
-        let p = plan(&l, &ucb, &[false; 6], start, Candidates::Given(vec![near, far])).unwrap();
+        let near = l.index(State {
+            i: 0,
+            j: 1,
+            yaw: 1,
+            pitch: 0,
+        });
+        let start = l.index(State {
+            i: 0,
+            j: 0,
+            yaw: 1,
+            pitch: 0,
+        });
+        let p = plan(
+            &l,
+            &ucb,
+            &[false; 6],
+            start,
+            Candidates::Given(vec![near, far]),
+        )
+        .unwrap();
         assert_eq!(p.destination, far);
         assert_eq!(p.alpha[0], 0.0);
         assert_eq!(p.alpha[1], 2.0);
         let flat = vec![1.0; l.n_states()];
-        let p = plan(&l, &flat, &[false; 6], start, Candidates::Given(vec![far, near])).unwrap();
+        let p = plan(
+            &l,
+            &flat,
+            &[false; 6],
+            start,
+            Candidates::Given(vec![far, near]),
+        )
+        .unwrap();
         assert_eq!(p.destination, far);
     }
 
@@ -360,11 +448,32 @@ mod tests {
     fn unreachable_candidates_and_start() {
         let l = Lattice::new(vec![true, false, true], 1, 3, 4, 1).unwrap();
         let ucb = vec![0.0; l.n_states()];
-        let start = l.index(State { i: 0, j: 0, yaw: 0, pitch: 0 });
-        let across = l.index(State { i: 0, j: 2, yaw: 0, pitch: 0 });
-        let err = plan(&l, &ucb, &[false; 3], start, Candidates::Given(vec![across, start]));
+        let start = l.index(State {
+            i: 0,
+            j: 0,
+            yaw: 0,
+            pitch: 0,
+        });
+        let across = l.index(State {
+            i: 0,
+            j: 2,
+            yaw: 0,
+            pitch: 0,
+        });
+        let err = plan(
+            &l,
+            &ucb,
+            &[false; 3],
+            start,
+            Candidates::Given(vec![across, start]),
+        );
         assert!(matches!(err, Err(EalError::Planning(_))));
-        let wall = l.index(State { i: 0, j: 1, yaw: 0, pitch: 0 });
+        let wall = l.index(State {
+            i: 0,
+            j: 1,
+            yaw: 0,
+            pitch: 0,
+        });
         assert!(matches!(
             plan(&l, &ucb, &[false; 3], wall, Candidates::All),
             Err(EalError::InvalidInput { .. })
@@ -375,7 +484,12 @@ mod tests {
     fn non_finite_ucb_is_rejected_only_on_reachable_states() {
         let l = Lattice::new(vec![true, false, true], 1, 3, 4, 1).unwrap();
         let mut ucb = vec![0.0; l.n_states()];
-        ucb[l.index(State { i: 0, j: 1, yaw: 2, pitch: 0 })] = f64::NAN;
+        ucb[l.index(State {
+            i: 0,
+            j: 1,
+            yaw: 2,
+            pitch: 0,
+        })] = f64::NAN;
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_ok());
         ucb[0] = f64::INFINITY;
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_err());
@@ -386,8 +500,28 @@ mod tests {
         let l = Lattice::new(vec![true; 25], 5, 5, 8, 2).unwrap();
         let ucb: Vec<f64> = (0..l.n_states()).map(|k| (k % 13) as f64).collect();
         let visited = vec![false; 25];
-        let a = plan(&l, &ucb, &visited, 7, Candidates::Random { n: 50, seed: Some(3) }).unwrap();
-        let b = plan(&l, &ucb, &visited, 7, Candidates::Random { n: 50, seed: Some(3) }).unwrap();
+        let a = plan(
+            &l,
+            &ucb,
+            &visited,
+            7,
+            Candidates::Random {
+                n: 50,
+                seed: Some(3),
+            },
+        )
+        .unwrap();
+        let b = plan(
+            &l,
+            &ucb,
+            &visited,
+            7,
+            Candidates::Random {
+                n: 50,
+                seed: Some(3),
+            },
+        )
+        .unwrap();
         assert_eq!(a, b);
         let mut c = a.candidates.clone();
         c.sort_unstable();

@@ -51,7 +51,9 @@ pub fn array<'py, T: Element>(
     shape: Option<&[Option<usize>]>,
 ) -> PyResult<PyReadonlyArrayDyn<'py, T>> {
     let py = obj.py();
-    let np = NUMPY.get_or_try_init(py, || py.import("numpy").map(Bound::unbind))?.bind(py);
+    let np = NUMPY
+        .get_or_try_init(py, || py.import("numpy").map(Bound::unbind))?
+        .bind(py);
     let arr = np
         .call_method1("asarray", (obj,))
         .map_err(|e| input_error(py, format!("{argument}: not an array ({e})")))?;
@@ -71,7 +73,10 @@ pub fn array<'py, T: Element>(
     }
     let arr = np.call_method1("ascontiguousarray", (arr, kind.dtype()))?;
     let view: PyReadonlyArrayDyn<'py, T> = arr.extract().map_err(|e| {
-        input_error(py, format!("{argument}: cannot be read as {} ({e})", kind.dtype()))
+        input_error(
+            py,
+            format!("{argument}: cannot be read as {} ({e})", kind.dtype()),
+        )
     })?;
     if let Some(expected) = shape {
         let actual = view.shape();
@@ -90,7 +95,11 @@ pub fn array<'py, T: Element>(
                 format!(
                     "{argument}: expected shape ({}), got ({})",
                     want.join(", "),
-                    actual.iter().map(|a| a.to_string()).collect::<Vec<_>>().join(", ")
+                    actual
+                        .iter()
+                        .map(|a| a.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
             ));
         }
@@ -100,7 +109,8 @@ pub fn array<'py, T: Element>(
 
 /// The contiguous data of a view (always contiguous after [`array`]).
 pub fn slice<'a, T: Element>(view: &'a PyReadonlyArrayDyn<'_, T>) -> &'a [T] {
-    view.as_slice().expect("array() returns C-contiguous arrays")
+    view.as_slice()
+        .expect("array() returns C-contiguous arrays")
 }
 
 /// A seed: `None` or an int in `0..2**64`.
@@ -108,17 +118,25 @@ pub fn seed(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u
     match obj {
         None => Ok(None),
         Some(o) if o.is_none() => Ok(None),
-        Some(o) => o
-            .extract::<u64>()
-            .map(Some)
-            .map_err(|_| input_error(py, format!("seed: expected None or an int in 0..2**64, got {}", o.repr().map(|r| r.to_string()).unwrap_or_default()))),
+        Some(o) => o.extract::<u64>().map(Some).map_err(|_| {
+            input_error(
+                py,
+                format!(
+                    "seed: expected None or an int in 0..2**64, got {}",
+                    o.repr().map(|r| r.to_string()).unwrap_or_default()
+                ),
+            )
+        }),
     }
 }
 
 /// A non-negative integer argument.
 pub fn count(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<usize> {
     if obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(input_error(py, format!("{argument}: expected an int, got a bool")));
+        return Err(input_error(
+            py,
+            format!("{argument}: expected an int, got a bool"),
+        ));
     }
     obj.extract::<usize>().map_err(|_| {
         input_error(

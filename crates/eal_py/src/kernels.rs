@@ -9,6 +9,9 @@ use pyo3::prelude::*;
 use crate::convert::{self, Kind};
 use crate::error::{input_error, run_detached};
 
+/// Two numpy arrays returned together.
+type ArrayPair<'py, A, B> = (Bound<'py, PyArray1<A>>, Bound<'py, PyArray1<B>>);
+
 fn rects(data: &[f64]) -> &[Rect] {
     // SAFETY-free reinterpretation: chunk the flat (N, 4) data into fixed arrays.
     let (chunks, rest) = data.as_chunks::<4>();
@@ -47,7 +50,10 @@ pub fn discrepancy(
     let ca = convert::array::<i64>(classes_a, "classes_a", Kind::I64, Some(&[None]))?;
     let bb = convert::array::<f64>(boxes_b, "boxes_b", Kind::F64, Some(&[None, Some(4)]))?;
     let cb = convert::array::<i64>(classes_b, "classes_b", Kind::I64, Some(&[None]))?;
-    let (ra, rb) = (rect_arg(region_a, "region_a")?, rect_arg(region_b, "region_b")?);
+    let (ra, rb) = (
+        rect_arg(region_a, "region_a")?,
+        rect_arg(region_b, "region_b")?,
+    );
     let ignore = ignore_arg(py, min_size, border)?;
     let a = Detections {
         boxes: rects(convert::slice(&ba)),
@@ -75,7 +81,7 @@ pub fn discrepancy_batch<'py>(
     min_size: f64,
     border: f64,
     frame_size: Option<(f64, f64)>,
-) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>)> {
+) -> PyResult<ArrayPair<'py, i64, f64>> {
     let boxes = convert::array::<f64>(boxes, "boxes", Kind::F64, Some(&[None, Some(4)]))?;
     let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
     let offsets = convert::array::<i64>(offsets, "offsets", Kind::I64, Some(&[None]))?;
@@ -95,7 +101,10 @@ pub fn discrepancy_batch<'py>(
         core_disc::batch(&buffer, pair_list, ra, rb, ignore, frame_size)
     })?;
     let per_pair: Vec<i64> = out.pairs.iter().map(|&v| v as i64).collect();
-    Ok((PyArray1::from_vec(py, per_pair), PyArray1::from_vec(py, out.frames)))
+    Ok((
+        PyArray1::from_vec(py, per_pair),
+        PyArray1::from_vec(py, out.frames),
+    ))
 }
 
 /// See `eal.ccms`.
@@ -136,11 +145,14 @@ pub fn kmedoids<'py>(
     fixed: Option<&Bound<'py, PyAny>>,
     seed: Option<&Bound<'py, PyAny>>,
     max_iter: i64,
-) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<i64>>)> {
+) -> PyResult<ArrayPair<'py, i64, i64>> {
     let sim = convert::array::<f32>(similarity, "similarity", Kind::F32, Some(&[None, None]))?;
     let (m, m2) = (sim.shape()[0], sim.shape()[1]);
     if m != m2 {
-        return Err(input_error(py, format!("similarity: expected a square matrix, got ({m}, {m2})")));
+        return Err(input_error(
+            py,
+            format!("similarity: expected a square matrix, got ({m}, {m2})"),
+        ));
     }
     let k = convert::count(py, k, "k")?;
     let max_iter = usize::try_from(max_iter)
@@ -161,7 +173,12 @@ pub fn kmedoids<'py>(
     };
     let seed = convert::seed(py, seed)?;
     let data = convert::slice(&sim);
-    let c = run_detached(py, || core_kmedoids::kmedoids(data, m, k, &fixed, seed, max_iter))?;
+    let c = run_detached(py, || {
+        core_kmedoids::kmedoids(data, m, k, &fixed, seed, max_iter)
+    })?;
     let as_i64 = |v: Vec<usize>| v.into_iter().map(|x| x as i64).collect::<Vec<i64>>();
-    Ok((PyArray1::from_vec(py, as_i64(c.medoids)), PyArray1::from_vec(py, as_i64(c.labels))))
+    Ok((
+        PyArray1::from_vec(py, as_i64(c.medoids)),
+        PyArray1::from_vec(py, as_i64(c.labels)),
+    ))
 }

@@ -56,11 +56,17 @@ fn prefix(err: eal_core::EalError, argument: &str) -> eal_core::EalError {
 impl Lattice {
     #[new]
     #[pyo3(signature = (reachable, n_yaw = 8, n_pitch = 4))]
-    fn new(py: Python<'_>, reachable: &Bound<'_, PyAny>, n_yaw: i64, n_pitch: i64) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        reachable: &Bound<'_, PyAny>,
+        n_yaw: i64,
+        n_pitch: i64,
+    ) -> PyResult<Self> {
         let mask = convert::array::<bool>(reachable, "reachable", Kind::Bool, Some(&[None, None]))?;
         let (h, w) = (mask.shape()[0], mask.shape()[1]);
         let to_count = |v: i64, name: &str| {
-            usize::try_from(v).map_err(|_| input_error(py, format!("{name}: must be >= 0, got {v}")))
+            usize::try_from(v)
+                .map_err(|_| input_error(py, format!("{name}: must be >= 0, got {v}")))
         };
         let inner = CoreLattice::new(
             convert::slice(&mask).to_vec(),
@@ -121,7 +127,11 @@ impl Lattice {
 
     fn transitions(&self, state: &Bound<'_, PyAny>) -> PyResult<Vec<(u8, usize)>> {
         let s = self.state_arg(state, "state")?;
-        Ok(self.inner.transitions(s).map(|(a, n)| (a.id(), n)).collect())
+        Ok(self
+            .inner
+            .transitions(s)
+            .map(|(a, n)| (a.id(), n))
+            .collect())
     }
 
     fn step(&self, py: Python<'_>, state: &Bound<'_, PyAny>, action: i64) -> PyResult<usize> {
@@ -140,18 +150,29 @@ impl Lattice {
         PyArray1::from_vec(py, states)
     }
 
-    fn states_of<'py>(&self, py: Python<'py>, indices: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+    fn states_of<'py>(
+        &self,
+        py: Python<'py>,
+        indices: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let view = convert::array::<i64>(indices, "indices", Kind::I64, Some(&[None]))?;
         let mut out = Vec::with_capacity(view.len() * 4);
         for &flat in convert::slice(&view) {
-            let s = self.inner.checked_flat(flat).map_err(|e| to_py(py, prefix(e, "indices")))?;
+            let s = self
+                .inner
+                .checked_flat(flat)
+                .map_err(|e| to_py(py, prefix(e, "indices")))?;
             let (i, j, y, p) = self.tuple(s);
             out.extend([i as i64, j as i64, y as i64, p as i64]);
         }
         PyArray1::from_vec(py, out).reshape([view.len(), 4])
     }
 
-    fn indices_of<'py>(&self, py: Python<'py>, states: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    fn indices_of<'py>(
+        &self,
+        py: Python<'py>,
+        states: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let view = convert::array::<i64>(states, "states", Kind::I64, Some(&[None, Some(4)]))?;
         let data = convert::slice(&view);
         let out = data
@@ -266,7 +287,12 @@ pub fn plan(
         ucb,
         "ucb",
         Kind::F64,
-        Some(&[Some(l.height()), Some(l.width()), Some(l.n_yaw()), Some(l.n_pitch())]),
+        Some(&[
+            Some(l.height()),
+            Some(l.width()),
+            Some(l.n_yaw()),
+            Some(l.n_pitch()),
+        ]),
     )?;
     let visited = convert::array::<bool>(
         visited,
@@ -284,14 +310,17 @@ pub fn plan(
             if text != "all" {
                 return Err(input_error(
                     py,
-                    format!("candidates: expected an int, an array of states or \"all\", got {text:?}"),
+                    format!(
+                        "candidates: expected an int, an array of states or \"all\", got {text:?}"
+                    ),
                 ));
             }
             Candidates::All
         }
-        Some(c) if c.extract::<i64>().is_ok() && !c.hasattr("shape")? => {
-            Candidates::Random { n: convert::count(py, c, "candidates")?, seed }
-        }
+        Some(c) if c.extract::<i64>().is_ok() && !c.hasattr("shape")? => Candidates::Random {
+            n: convert::count(py, c, "candidates")?,
+            seed,
+        },
         Some(c) => {
             let view = convert::array::<i64>(c, "candidates", Kind::I64, Some(&[None, Some(4)]))?;
             let list = convert::slice(&view)
@@ -303,7 +332,9 @@ pub fn plan(
         }
     };
     let (ucb_slice, visited_slice) = (convert::slice(&ucb), convert::slice(&visited));
-    let p = run_detached(py, || planner::plan(l, ucb_slice, visited_slice, start, candidates))?;
+    let p = run_detached(py, || {
+        planner::plan(l, ucb_slice, visited_slice, start, candidates)
+    })?;
     let tuple = |s: usize| lattice.tuple(s);
     Ok(Plan {
         destination: tuple(p.destination),

@@ -1,0 +1,73 @@
+"""The package's surface: exports, the stub file against the extension, and exceptions."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import eal
+import eal._eal as native
+
+STUB = Path(eal.__file__).with_name("_eal.pyi")
+
+
+def _stub_tree():
+    return ast.parse(STUB.read_text())
+
+
+def test_all_is_exported_and_sorted():
+    for name in eal.__all__:
+        assert hasattr(eal, name), name
+    assert sorted(eal.__all__) == eal.__all__
+    assert (Path(eal.__file__).parent / "py.typed").exists()
+
+
+def test_stub_matches_extension():
+    tree = _stub_tree()
+    stub_names = {n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef)}
+    stub_names |= {n.target.id for n in tree.body if isinstance(n, ast.AnnAssign)}
+    runtime = {n for n in dir(native) if not n.startswith("_") or n == "__version__"}
+    assert stub_names - {"StateLike"} == runtime - {"StateLike"}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            sig = inspect.signature(getattr(native, node.name))
+            stub_params = [a.arg for a in node.args.args]
+            assert list(sig.parameters) == stub_params, node.name
+            stub_defaults = [ast.literal_eval(d) for d in node.args.defaults]
+            runtime_defaults = [p.default for p in sig.parameters.values()
+                                if p.default is not inspect.Parameter.empty]
+            assert stub_defaults == runtime_defaults, node.name
+        if isinstance(node, ast.ClassDef):
+            cls = getattr(native, node.name)
+            for item in node.body:
+                if isinstance(item, ast.FunctionDef) and not item.name.startswith("__"):
+                    assert hasattr(cls, item.name), f"{node.name}.{item.name}"
+            public = {m for m in dir(cls) if not m.startswith("_")}
+            stubbed = {i.name for i in node.body if isinstance(i, ast.FunctionDef)}
+            assert public <= stubbed, f"{node.name}: {public - stubbed} missing from the stub"
+
+
+def test_rust_function_through_the_extension():
+    lattice = eal.Lattice(np.ones((2, 3), bool), 4, 1)
+    assert lattice.shape == (2, 3, 4, 1) and lattice.n_states == 24
+    p = eal.plan(lattice, np.zeros(lattice.shape), np.zeros((2, 3), bool), (0, 0, 1, 0),
+                 candidates=[(0, 2, 1, 0)])
+    assert p.path == [(0, 1, 1, 0), (0, 2, 1, 0)] and p.actions == [0, 0]
+
+
+def test_exception_hierarchy():
+    assert issubclass(eal.InputError, eal.EalError) and issubclass(eal.InputError, ValueError)
+    assert issubclass(eal.PlanningError, eal.EalError)
+    with pytest.raises(eal.InputError, match="n_yaw"):
+        eal.Lattice(np.ones((2, 2), bool), n_yaw=5)
+    with pytest.raises(ValueError):
+        eal.kmedoids(np.zeros((2, 2), np.float32), 5)
+
+
+def test_version():
+    assert eal.__version__ == native.__version__
+    assert eal.__version__.count(".") == 2
