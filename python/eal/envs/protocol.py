@@ -1,0 +1,73 @@
+"""The environment protocol every backend implements (MuJoCo houses, AI2-THOR, replay).
+
+Gymnasium-style: ``reset(seed)`` and ``step(action)`` return an :class:`Observation` (the RGB
+frame and the lattice state). ``ground_truth()`` serves the oracle and the evaluation only:
+agents never see it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from eal._eal import Lattice
+from eal.overlap import Camera
+
+__all__ = ["Environment", "GroundTruth", "Observation", "StepResult"]
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One frame: ``rgb`` uint8 ``(H, W, 3)`` and the flat lattice ``state`` it was seen from."""
+
+    rgb: np.ndarray
+    state: int
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one action; ``info["legal"]`` is False when the action was refused."""
+
+    observation: Observation
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """The labelled objects of a frame: ``boxes`` float32 ``(N, 4)`` pixels ``x0, y0, x1, y1``
+    and ``classes`` int64 ``(N,)`` indices into the environment's ``class_names``."""
+
+    boxes: np.ndarray
+    classes: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.classes)
+
+
+@runtime_checkable
+class Environment(Protocol):
+    """What the round loop needs of a backend."""
+
+    @property
+    def lattice(self) -> Lattice: ...
+
+    @property
+    def camera(self) -> Camera: ...
+
+    @property
+    def class_names(self) -> list[str]: ...
+
+    @property
+    def state(self) -> int: ...
+
+    def reset(self, seed: int | None = None) -> Observation: ...
+
+    def step(self, action: int) -> StepResult: ...
+
+    def teleport(self, state: int | tuple[int, int, int, int]) -> Observation: ...
+
+    def ground_truth(self) -> GroundTruth: ...
+
+    def close(self) -> None: ...

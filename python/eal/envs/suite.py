@@ -1,0 +1,166 @@
+"""The fixed, versioned benchmark suite of the embedded simulator, and its evaluation sets.
+
+Mirroring the paper (§IV-A): 64 pretraining houses and 10 adaptation houses; object classes
+are kept when present in enough houses of the suite (the paper: 20 of its scenes). Changing
+any of this changes results, so it is versioned: a new layout gets a new ``SUITE_VERSION``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from eal.envs.house.generator import CLASS_NAMES, generate_house
+from eal.envs.protocol import GroundTruth
+from eal.errors import InputError
+
+__all__ = [
+    "ADAPTATION_HOUSES",
+    "PRETRAINING_HOUSES",
+    "SUITE_VERSION",
+    "EvalSet",
+    "make_eval_set",
+    "suite_class_names",
+    "suite_classes",
+    "suite_env",
+]
+
+SUITE_VERSION = "house-suite-v1"
+PRETRAINING_HOUSES = tuple(range(64))
+"""House seeds of the pretraining houses."""
+ADAPTATION_HOUSES = tuple(range(1000, 1010))
+"""House seeds of the adaptation houses (where runs adapt and are evaluated)."""
+MIN_HOUSES_PER_CLASS = 20
+
+
+@cache
+def suite_classes() -> tuple[int, ...]:
+    """Class ids present in at least ``MIN_HOUSES_PER_CLASS`` houses of the suite."""
+    counts = np.zeros(len(CLASS_NAMES), int)
+    for seed in PRETRAINING_HOUSES + ADAPTATION_HOUSES:
+        for c in generate_house(seed).class_ids:
+            counts[c] += 1
+    return tuple(int(c) for c in np.nonzero(counts >= MIN_HOUSES_PER_CLASS)[0])
+
+
+@dataclass(frozen=True)
+class EvalSet:
+    """A held-out labelled set of one house: ``frames`` uint8 ``(N, H, W, 3)``, ``states``
+    int64 ``(N,)``, and per frame its :class:`GroundTruth`."""
+
+    house_seed: int
+    frames: np.ndarray
+    states: np.ndarray
+    labels: list[GroundTruth]
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+
+def _atomic_savez(path: Path, **arrays: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def make_eval_set(
+    env_factory: Callable[[], object],
+    house_seed: int,
+    n_frames: int = 1000,
+    *,
+    seed: int = 0,
+    cache_dir: str | os.PathLike | None = None,
+    max_tries_per_frame: int = 200,
+    progress: Callable[[int, int], None] | None = None,
+) -> EvalSet:
+    """N labelled frames where a queried class is visible (paper §IV-C), cached on disk.
+
+    Queries cycle through the house's classes (so every class is queried at least once when
+    ``n_frames`` allows); each query draws random reachable states, seeded, until one shows
+    the queried class in its ground truth.
+
+    Args:
+        env_factory: builds the house's environment (called once, only on a cache miss).
+        house_seed, n_frames, seed: what the set is; together with the image size they name
+            the cache file.
+        cache_dir: where the set is cached (``None``: not cached).
+        progress: called as ``progress(done, total)``.
+    """
+    if n_frames < 1:
+        raise InputError(f"eval set: n_frames must be >= 1, got {n_frames}")
+    path = None
+    if cache_dir is not None:
+        key = json.dumps([SUITE_VERSION, house_seed, n_frames, seed], sort_keys=True)
+        name = f"eval-{house_seed}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"
+        path = Path(cache_dir) / name
+        if path.exists():
+            return _load(path, house_seed)
+    env = env_factory()
+    try:
+        rng = np.random.default_rng([seed, house_seed])
+        present = sorted(set(env.object_classes().tolist()) - {-1})
+        states = env.lattice.reachable_states()
+        frames, chosen, labels = [], [], []
+        for k in range(n_frames):
+            query = present[k % len(present)]
+            for _ in range(max_tries_per_frame):
+                obs = env.teleport(int(states[rng.integers(len(states))]))
+                gt = env.ground_truth()
+                if query in gt.classes:
+                    break
+            # When the class is never visible enough, the last frame stands (still labelled).
+            frames.append(obs.rgb)
+            chosen.append(obs.state)
+            labels.append(gt)
+            if progress is not None:
+                progress(k + 1, n_frames)
+    finally:
+        env.close()
+    out = EvalSet(house_seed, np.stack(frames), np.asarray(chosen, np.int64), labels)
+    if path is not None:
+        counts = np.array([len(g) for g in labels], np.int64)
+        _atomic_savez(path, frames=out.frames, states=out.states, counts=counts,
+                      boxes=np.concatenate([g.boxes for g in labels]).reshape(-1, 4),
+                      classes=np.concatenate([g.classes for g in labels]))
+    return out
+
+
+def _load(path: Path, house_seed: int) -> EvalSet:
+    try:
+        with np.load(path) as data:
+            frames, states, counts = data["frames"], data["states"], data["counts"]
+            boxes, classes = data["boxes"], data["classes"]
+    except Exception as err:
+        raise InputError(f"eval set cache {str(path)!r} is unreadable ({err}); delete it") from err
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    labels = [GroundTruth(boxes[a:b], classes[a:b]) for a, b in itertools.pairwise(offsets)]
+    return EvalSet(house_seed, frames, states, labels)
+
+
+def suite_env(house_seed: int, **kwargs: object):
+    """The :class:`~eal.envs.house.HouseEnv` of a suite house, labelling the suite's classes."""
+    from eal.envs.house import HouseEnv
+
+    return HouseEnv(house_seed, labelled_classes=suite_classes(), **kwargs)
+
+
+def suite_class_names() -> list[str]:
+    """Names of the suite's classes, in label-id order."""
+    return [CLASS_NAMES[c] for c in suite_classes()]
