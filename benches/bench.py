@@ -279,17 +279,49 @@ def bench_ccms(results: dict, quick: bool) -> None:
         results["ccms"][f"{m} images x {per} objects x 256"] = entry
 
 
+# ---------------------------------------------------------------- simulator
+
+
+def bench_simulator(results: dict, quick: bool) -> None:
+    """Frames per second of the MuJoCo house on one core (Mesa's llvmpipe with one thread)."""
+    import os
+
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from eal.envs.suite import ADAPTATION_HOUSES, suite_env
+
+    results["simulator"] = {"llvmpipe_threads": os.environ["LP_NUM_THREADS"]}
+    n = 30 if quick else 100
+    for size in (640, 320):
+        with suite_env(ADAPTATION_HOUSES[0], image_size=size) as env:
+            states = env.lattice.reachable_states()
+            rng = np.random.default_rng(0)
+            picks = [int(states[rng.integers(len(states))]) for _ in range(n)]
+            env.teleport(picks[0])
+            t0 = time.perf_counter()
+            for s in picks:
+                env.teleport(s)
+            rgb = n / (time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            for s in picks:
+                env.teleport(s)
+                env.ground_truth()
+            both = n / (time.perf_counter() - t0)
+        results["simulator"][f"{size}px"] = {"rgb_fps": rgb, "rgb_and_ground_truth_fps": both}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--out", default=None, help="write the results as JSON here")
-    parser.add_argument("--only", choices=["planner", "discrepancy", "ccms"], default=None)
+    parser.add_argument("--only", choices=["planner", "discrepancy", "ccms", "simulator"],
+                        default=None)
     args = parser.parse_args()
     results: dict = {"machine": f"{platform.processor() or platform.machine()}, "
                                 f"{__import__('os').cpu_count()} cores",
                      "eal": eal.__version__}
     for name, fn in [("planner", bench_planner), ("discrepancy", bench_discrepancy),
-                     ("ccms", bench_ccms)]:
+                     ("ccms", bench_ccms), ("simulator", bench_simulator)]:
         if args.only in (None, name):
             fn(results, args.quick)
             print(json.dumps({name: results[name]}, indent=2), flush=True)

@@ -48,9 +48,9 @@ def house_xml(house: House, width: int, height: int, fovy_deg: float) -> str:
             continue
         world.append(f'<geom type="box" size="{_f(((x1 - x0) / 2, (y1 - y0) / 2, WALL_H / 2))}" '
                      f'pos="{_f(((x0 + x1) / 2, (y0 + y1) / 2, WALL_H / 2))}" material="wall"/>')
-    width, depth = house.size
-    world.append(f'<geom type="box" size="{_f((width / 2, depth / 2, 0.01))}" '
-                 f'pos="{_f((width / 2, depth / 2, WALL_H + 0.01))}" rgba="0.93 0.93 0.9 1"/>')
+    size_x, size_y = house.size
+    world.append(f'<geom type="box" size="{_f((size_x / 2, size_y / 2, 0.01))}" '
+                 f'pos="{_f((size_x / 2, size_y / 2, WALL_H + 0.01))}" rgba="0.93 0.93 0.9 1"/>')
     for k, (piece, (cx, cy), yaw) in enumerate(house.furniture):
         world.append(f'<body name="furniture{k}" pos="{_f((cx, cy, 0))}" euler="0 0 {yaw:.5g}">')
         world.extend(_geom(g) for g in piece.geoms)
