@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import eal
 from eal.consistency import frame_discrepancy, neighbour_pairs
 from eal.detections import Detections
-from eal.overlap import Camera, action_regions, homography_overlap
+from eal.overlap import Camera, action_regions, homography_overlap, homography_regions
 
 import reference
 
@@ -223,6 +223,18 @@ def test_homography_fails_softly():
     assert homography_overlap(a, b) is None
     with pytest.raises(eal.InputError, match="uint8"):
         homography_overlap(np.zeros((10, 10), np.float32), a)
+
+
+def test_homography_regions_skip_and_count_failed_pairs():
+    tex = _texture(560, 560)
+    frames = [tex[0:480, 0:480], tex[30:510, 60:540], np.full((480, 480, 3), 90, np.uint8)]
+    kept_pairs, ra, rb, kept, skipped = homography_regions(frames, [[0, 1], [1, 2], [0, 2]])
+    assert kept.tolist() == [True, False, False] and skipped == 2
+    assert kept_pairs.tolist() == [[0, 1]] and ra.shape == (1, 4) and rb.shape == (1, 4)
+    boxes = np.zeros((0, 4))
+    values, _ = eal.discrepancy_batch(boxes, np.zeros(0, np.int64), [0, 0, 0, 0], kept_pairs,
+                                      ra, rb, frame_size=(480.0, 480.0))
+    assert values.tolist() == [0]
 
 
 def test_frame_discrepancy_on_a_corridor():

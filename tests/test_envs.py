@@ -93,7 +93,7 @@ def test_ground_truth_boxes_contain_their_objects_projection(env):
         gt = env.ground_truth()
         for box, cls in zip(gt.boxes, gt.classes, strict=True):
             assert 0 <= box[0] < box[2] <= 320 and 0 <= box[1] < box[3] <= 320
-            assert (box[2] - box[0]) * (box[3] - box[1]) >= 24 * 24
+            assert (box[2] - box[0]) * (box[3] - box[1]) >= env.min_pixels
             # Some object of this class projects inside (or right next to) the box.
             hits = []
             for obj in env.house.objects:

@@ -48,6 +48,10 @@ class Lattice:
         """The legal ``(action, next_flat_index)`` pairs of a state, in action-id order."""
     def step(self, state: StateLike, action: int) -> int:
         """The flat index reached by ``action``; the same state when the action is illegal."""
+    def distances(self, start: StateLike) -> npt.NDArray[np.int64]:
+        """int64 ``(n_states,)``: fewest actions from ``start`` to each state (-1: unreachable)."""
+    def shortest_path(self, start: StateLike, goal: StateLike) -> list[int]:
+        """Action ids of a shortest path (fewest actions); PlanningError when unreachable."""
     def reachable_states(self) -> npt.NDArray[np.int64]:
         """int64 ``(S,)``: flat indices of every state on a reachable cell, ascending."""
     def states_of(self, indices: npt.ArrayLike) -> npt.NDArray[np.int64]:

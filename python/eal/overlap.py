@@ -22,6 +22,7 @@ __all__ = [
     "HomographyOverlap",
     "action_regions",
     "homography_overlap",
+    "homography_regions",
 ]
 
 Region = tuple[float, float, float, float]
@@ -212,6 +213,33 @@ def homography_overlap(
     if region_a is None or region_b is None:
         return None
     return HomographyOverlap(region_a, region_b, hom, int(mask.sum()))
+
+
+def homography_regions(
+    frames: Sequence[np.ndarray], pairs: np.ndarray, **kwargs: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Homography overlaps of frame pairs, for :func:`eal.discrepancy_batch`.
+
+    Args:
+        frames: uint8 images; pairs: int ``(P, 2)`` frame indices; kwargs: passed to
+            :func:`homography_overlap`.
+
+    Returns:
+        ``(pairs_kept, regions_a, regions_b, kept, skipped)``: the int64 ``(K, 2)`` pairs whose
+        matching succeeded, their float64 ``(K, 4)`` regions, the bool ``(P,)`` mask of kept
+        pairs, and how many were skipped (never an exception for a failed match).
+    """
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    kept = np.zeros(len(pairs), bool)
+    ra, rb = [], []
+    for k, (i, j) in enumerate(pairs):
+        overlap = homography_overlap(frames[int(i)], frames[int(j)], **kwargs)
+        if overlap is not None:
+            kept[k] = True
+            ra.append(overlap.region_a)
+            rb.append(overlap.region_b)
+    return (pairs[kept], regions_array(ra), regions_array(rb), kept,
+            int(len(pairs) - kept.sum()))
 
 
 def regions_array(regions: Sequence[Region]) -> np.ndarray:

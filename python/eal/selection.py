@@ -16,7 +16,7 @@ import numpy as np
 from eal._eal import ccms, kmedoids
 from eal.errors import InputError
 
-__all__ = ["FrameObjects", "Selection", "select"]
+__all__ = ["FrameObjects", "Selection", "select", "stage_one"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,25 @@ def _stack(frames: Sequence[FrameObjects]) -> tuple[np.ndarray, ...]:
     return classes, scores, features, offsets
 
 
+def stage_one(candidates: Sequence[int], scores: np.ndarray, annotated: Sequence[int],
+              budget: int, pool_factor: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """The ``pool_factor * budget`` best-scoring unannotated candidates (ties: the earlier
+    candidate), as int64 frame ids and their float64 scores, best first."""
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    if len(scores) != len(candidates):
+        raise InputError(f"selection: {len(scores)} scores for {len(candidates)} candidates")
+    if not np.all(np.isfinite(scores)):
+        raise InputError("selection: scores must be finite")
+    annotated_set = {int(a) for a in annotated}
+    keep = [k for k, c in enumerate(candidates) if int(c) not in annotated_set]
+    ids = np.asarray([int(candidates[k]) for k in keep], np.int64)
+    if len(set(ids.tolist())) != len(ids):
+        raise InputError("selection: candidate frame ids must be distinct")
+    kept_scores = scores[keep]
+    order = np.argsort(-kept_scores, kind="stable")[: pool_factor * budget]
+    return ids[order], kept_scores[order]
+
+
 def select(
     candidates: Sequence[int],
     scores: Sequence[float] | np.ndarray,
@@ -87,26 +106,14 @@ def select(
         pool_factor: stage 1 keeps ``pool_factor * A`` candidates (paper: 3).
         seed: seeds k-medoids (used only when nothing is annotated yet).
     """
-    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
-    if len(scores) != len(candidates):
-        raise InputError(f"selection: {len(scores)} scores for {len(candidates)} candidates")
-    if not np.all(np.isfinite(scores)):
-        raise InputError("selection: scores must be finite")
     if isinstance(budget, bool) or int(budget) != budget or budget < 1:
         raise InputError(f"selection: budget must be a positive int, got {budget!r}")
     if pool_factor < 1:
         raise InputError(f"selection: pool_factor must be >= 1, got {pool_factor}")
-    annotated_set = {int(a) for a in annotated}
-    keep = [k for k, c in enumerate(candidates) if int(c) not in annotated_set]
-    ids = np.asarray([int(candidates[k]) for k in keep], np.int64)
-    if len(set(ids.tolist())) != len(ids):
-        raise InputError("selection: candidate frame ids must be distinct")
-    kept_scores = scores[keep]
-    order = np.argsort(-kept_scores, kind="stable")[: pool_factor * budget]
-    pool, pool_scores = ids[order], kept_scores[order]
+    pool, pool_scores = stage_one(candidates, scores, annotated, budget, pool_factor)
     if len(pool) <= budget:
         return Selection(pool.copy(), pool, pool_scores, pool.copy())
-    fixed = sorted(annotated_set)
+    fixed = sorted({int(a) for a in annotated})
     points = [*fixed, *pool.tolist()]
     missing = [p for p in points if p not in objects]
     if missing:

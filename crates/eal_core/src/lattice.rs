@@ -330,6 +330,50 @@ impl Lattice {
             .filter_map(move |&a| self.step_from(s, index, a).map(|n| (a, n)))
     }
 
+    /// Breadth-first search from `start`: per state, the fewest actions to reach it (`-1` when
+    /// it cannot be reached) and the action that enters it on a shortest path (the
+    /// lowest action id among the first found, so the tree is deterministic).
+    pub fn breadth_first(&self, start: usize) -> (Vec<i32>, Vec<u8>) {
+        let n = self.n_states();
+        let mut dist = vec![-1i32; n];
+        let mut via = vec![u8::MAX; n];
+        if !self.state_reachable(start) {
+            return (dist, via);
+        }
+        let mut queue = std::collections::VecDeque::new();
+        dist[start] = 0;
+        queue.push_back(start);
+        while let Some(s) = queue.pop_front() {
+            for (action, next) in self.transitions(s) {
+                if dist[next] < 0 {
+                    dist[next] = dist[s] + 1;
+                    via[next] = action.id();
+                    queue.push_back(next);
+                }
+            }
+        }
+        (dist, via)
+    }
+
+    /// The actions of a shortest path (fewest actions) from `start` to `goal`, or `None`
+    /// when `goal` cannot be reached.
+    pub fn shortest_path(&self, start: usize, goal: usize) -> Option<Vec<u8>> {
+        let (dist, via) = self.breadth_first(start);
+        if goal >= dist.len() || dist[goal] < 0 {
+            return None;
+        }
+        let mut actions = Vec::with_capacity(dist[goal] as usize);
+        let mut s = goal;
+        while s != start {
+            let a = Action::ALL[via[s] as usize];
+            actions.push(a.id());
+            // Every action is undone by its inverse, so the predecessor is one step back.
+            s = self.step(s, a.inverse())?;
+        }
+        actions.reverse();
+        Some(actions)
+    }
+
     /// Every state on a reachable cell, in index order.
     pub fn reachable_states(&self) -> Vec<usize> {
         let per_cell = self.states_per_cell();
@@ -426,6 +470,27 @@ mod tests {
             for (a, n) in l.transitions(s) {
                 assert_eq!(l.step(n, a.inverse()), Some(s));
             }
+        }
+    }
+
+    #[test]
+    fn breadth_first_paths_are_shortest_and_legal() {
+        let mask: Vec<bool> = (0..30).map(|k| k % 7 != 3).collect();
+        let l = Lattice::new(mask, 5, 6, 8, 2).unwrap();
+        let start = l.reachable_states()[0];
+        let (dist, _) = l.breadth_first(start);
+        for goal in l.reachable_states() {
+            if dist[goal] < 0 {
+                assert!(l.shortest_path(start, goal).is_none());
+                continue;
+            }
+            let actions = l.shortest_path(start, goal).unwrap();
+            assert_eq!(actions.len() as i32, dist[goal]);
+            let mut s = start;
+            for a in actions {
+                s = l.step(s, Action::ALL[a as usize]).unwrap();
+            }
+            assert_eq!(s, goal);
         }
     }
 

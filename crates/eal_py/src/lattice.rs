@@ -140,6 +140,40 @@ impl Lattice {
         Ok(self.inner.step(s, a).unwrap_or(s))
     }
 
+    fn distances<'py>(
+        &self,
+        py: Python<'py>,
+        start: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let s = self.state_arg(start, "start")?;
+        let (dist, _) = py.detach(|| self.inner.breadth_first(s));
+        Ok(PyArray1::from_vec(
+            py,
+            dist.into_iter().map(i64::from).collect(),
+        ))
+    }
+
+    fn shortest_path(
+        &self,
+        py: Python<'_>,
+        start: &Bound<'_, PyAny>,
+        goal: &Bound<'_, PyAny>,
+    ) -> PyResult<Vec<u32>> {
+        let s = self.state_arg(start, "start")?;
+        let g = self.state_arg(goal, "goal")?;
+        match py.detach(|| self.inner.shortest_path(s, g)) {
+            Some(actions) => Ok(actions.into_iter().map(u32::from).collect()),
+            None => Err(to_py(
+                py,
+                eal_core::EalError::Planning(format!(
+                    "state {:?} cannot be reached from {:?}",
+                    self.tuple(g),
+                    self.tuple(s)
+                )),
+            )),
+        }
+    }
+
     fn reachable_states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
         let states: Vec<i64> = self
             .inner

@@ -8,10 +8,10 @@ any of this changes results, so it is versioned: a new layout gets a new ``SUITE
 from __future__ import annotations
 
 import hashlib
+import io
 import itertools
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -22,6 +22,7 @@ import numpy as np
 from eal.envs.house.generator import CLASS_NAMES, generate_house
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
+from eal.store import atomic_write_bytes
 
 __all__ = [
     "ADAPTATION_HOUSES",
@@ -67,17 +68,9 @@ class EvalSet:
 
 
 def _atomic_savez(path: Path, **arrays: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def make_eval_set(

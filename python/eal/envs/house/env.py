@@ -27,12 +27,22 @@ HORIZONS_DEG = (-30.0, 0.0, 30.0, 60.0)
 """Camera pitch of each lattice pitch index, degrees below the horizon (AI2-THOR's sign)."""
 N_YAW = 8
 MIN_PIXELS = 24 * 24
-"""Objects covering fewer pixels than a 24 x 24 square are not labelled (paper §IV-A)."""
+"""At 640 x 640, objects covering fewer pixels than a 24 x 24 square are not labelled (paper
+§IV-A); other image sizes scale it with the image area."""
+
+
+def _default_gl() -> str:
+    """``egl`` when an EGL library is installed, else ``osmesa`` when OSMesa is."""
+    from ctypes.util import find_library
+
+    if find_library("EGL") is None and find_library("OSMesa") is not None:
+        return "osmesa"
+    return "egl"
 
 
 def _import_mujoco():
     if "MUJOCO_GL" not in os.environ:
-        os.environ["MUJOCO_GL"] = "egl"
+        os.environ["MUJOCO_GL"] = _default_gl()
     try:
         import mujoco
     except ImportError as err:  # pragma: no cover - depends on the install
@@ -51,12 +61,13 @@ class HouseEnv:
             the detector's class ids (default: the whole catalogue; the benchmark suite passes
             :func:`eal.envs.suite.suite_classes`). Objects of other classes stay in the scene,
             unlabelled, as ProcTHOR's filtered classes do.
-        min_pixels: smallest labelled object, in pixels.
+        min_pixels: smallest labelled object, in pixels (default: 24 x 24 at 640 x 640,
+            scaled with the image area).
     """
 
     def __init__(self, house_seed: int, *, image_size: int = 640, camera_height: float = 1.2,
                  labelled_classes: list[int] | tuple[int, ...] | None = None,
-                 min_pixels: int = MIN_PIXELS) -> None:
+                 min_pixels: int | None = None) -> None:
         if isinstance(house_seed, bool) or not isinstance(house_seed, int | np.integer) \
                 or house_seed < 0:
             raise InputError(f"house_seed: expected a non-negative int, got {house_seed!r}")
@@ -76,7 +87,8 @@ class HouseEnv:
         self._label_of = -np.ones(len(CLASS_NAMES), np.int64)
         self._label_of[labelled] = np.arange(len(labelled))
         self.camera_height = float(camera_height)
-        self.min_pixels = int(min_pixels)
+        self.min_pixels = round(MIN_PIXELS * (image_size / 640) ** 2) \
+            if min_pixels is None else int(min_pixels)
         self._camera = Camera(int(image_size), int(image_size), 90.0, 90.0)
         self._lattice = Lattice(self.house.reachable, N_YAW, len(HORIZONS_DEG))
         mujoco = _import_mujoco()

@@ -182,8 +182,8 @@ def _place_objects(rng, rooms, furniture, class_ids):
     surface_classes = [c for c in class_ids if CLASS_NAMES[c] not in FLOOR_CLASSES]
     floor_classes = [c for c in class_ids if CLASS_NAMES[c] in FLOOR_CLASSES]
     # Every class of the house gets at least one instance, then extra ones at random
-    # (about 2.5 per class, so that frames show several objects as ProcTHOR houses do).
-    extra = rng.choice(class_ids, size=int(1.5 * len(class_ids)))
+    # (about 4 per class, so that most views show objects, as in ProcTHOR's dense houses).
+    extra = rng.choice(class_ids, size=3 * len(class_ids))
     wanted = list(class_ids) + [int(c) for c in extra]
     rng.shuffle(wanted)
     for cid in wanted:

@@ -1,0 +1,57 @@
+"""The ``eal`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from eal.errors import EalError
+
+__all__ = ["main"]
+
+
+def _run(args: argparse.Namespace) -> int:
+    from eal.config import load_config
+    from eal.run import run
+
+    overrides = {"score": args.score, "agent": args.agent, "house": args.house,
+                 "seed": args.seed}
+    config = load_config(args.preset, args.config, overrides)
+    if args.model is not None:
+        from dataclasses import replace
+
+        config = replace(config, detector=replace(config.detector, model=args.model))
+    out = Path(args.out) if args.out else Path("runs") / (
+        f"{args.preset}-{config.score}-{config.agent}-h{config.house}-s{config.seed}")
+    metrics = run(config, out)
+    first, last = metrics[0]["map50"], metrics[-1]["map50"]
+    print(f"mAP50: round 0 {first:.4f} -> round {metrics[-1]['round']} {last:.4f}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="eal", description="Embodied active learning for "
+                                     "object detection under navigation and annotation budgets.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="one run of Algorithm 1 on a house of the embedded suite")
+    p.add_argument("--preset", default="quick", help="quick (a 2-core CPU) or paper")
+    p.add_argument("--config", default=None, help="a .json or .toml file of settings")
+    p.add_argument("--score", default=None,
+                   help="discrepancy, count, entropy, random or oracle")
+    p.add_argument("--agent", default=None, help="adaptive, frontier, sweep or random")
+    p.add_argument("--model", default=None, help="a yaml name (yolov5nu.yaml, ...) or a .pt")
+    p.add_argument("--house", type=int, default=None, help="adaptation house seed")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--out", default=None, help="the run directory")
+    p.set_defaults(handler=_run)
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except EalError as err:
+        print(f"eal: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""Run configuration: presets, config files, and their validation."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from eal.agents import AGENTS
+from eal.detector import DetectorConfig
+from eal.errors import InputError
+from eal.scoring import SCORES
+
+__all__ = ["PRESETS", "RunConfig", "load_config"]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One run of Algorithm 1.
+
+    Attributes:
+        rounds, steps, annotations: R, T and A (paper: 10, 400, 20).
+        score: a scoring method (``discrepancy``, ``count``, ``entropy``, ``random``, ``oracle``).
+        agent: ``adaptive``, ``frontier``, ``sweep`` or ``random``.
+        house: the adaptation house seed.
+        seed: seeds the start state, the agent, the selection and ``random``.
+        eval_frames: the held-out set's size (paper: 1000).
+        pool_factor: stage 1 keeps ``pool_factor * A`` candidates (paper: 3).
+        candidates: destinations the Adaptive agent compares (paper: 50).
+        kappa: UCB exploration weight (paper: 3).
+        forest_trees: trees of the surrogate forest (scikit-learn's default: 100).
+        resnet_weights: a local ResNet state dict for the CCMS features, or None for the frozen
+            initial detector's backbone.
+        detector: the detector's configuration.
+    """
+
+    rounds: int = 10
+    steps: int = 400
+    annotations: int = 20
+    score: str = "discrepancy"
+    agent: str = "adaptive"
+    house: int = 1000
+    seed: int = 0
+    eval_frames: int = 1000
+    pool_factor: int = 3
+    candidates: int = 50
+    kappa: float = 3.0
+    forest_trees: int = 100
+    resnet_weights: str | None = None
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+
+    def __post_init__(self) -> None:
+        ints = {"rounds": 1, "steps": 1, "annotations": 1, "eval_frames": 1, "pool_factor": 1,
+                "candidates": 1, "forest_trees": 1, "house": 0, "seed": 0}
+        for name, low in ints.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise InputError(f"config: {name} must be an int >= {low}, got {value!r}")
+        if self.annotations > self.steps:
+            raise InputError(f"config: annotations ({self.annotations}) must not exceed steps "
+                             f"({self.steps}) (A < T)")
+        if self.score not in SCORES:
+            raise InputError(f"config: score must be one of {sorted(SCORES)}, got {self.score!r}")
+        if self.agent not in AGENTS:
+            raise InputError(f"config: agent must be one of {sorted(AGENTS)}, got {self.agent!r}")
+        if not isinstance(self.kappa, int | float) or self.kappa < 0:
+            raise InputError(f"config: kappa must be a number >= 0, got {self.kappa!r}")
+        if self.resnet_weights is not None and not Path(self.resnet_weights).is_file():
+            raise InputError(f"config: resnet_weights {self.resnet_weights!r} does not exist")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+PRESETS: dict[str, RunConfig] = {
+    # Sized for a 2-core CPU: a small detector from scratch at 320 px, a short budget.
+    "quick": RunConfig(
+        rounds=3, steps=60, annotations=6, eval_frames=60, house=1000,
+        detector=DetectorConfig(model="yolov5nu.yaml", image_size=320, pretrain_houses=8,
+                                pretrain_frames=20, pretrain_min_objects=1,
+                                pretrain_epochs=30, pretrain_lr=0.01,
+                                retrain_epochs=15, retrain_lr=0.02, retrain_warmup_epochs=0.0,
+                                retrain_nominal_batch=16, batch=16),
+    ),
+    # The paper's budget (R = 10, T = 400, A = 20, 640 px, 50 epochs): a GPU machine.
+    "paper": RunConfig(
+        rounds=10, steps=400, annotations=20, eval_frames=1000, house=1000,
+        detector=DetectorConfig(model="yolov5su.yaml", image_size=640, pretrain_houses=64,
+                                pretrain_frames=100, pretrain_epochs=50, pretrain_lr=0.002,
+                                retrain_epochs=50, retrain_lr=0.02, batch=16, device="0"),
+    ),
+}
+
+
+def _merge(base: Any, overrides: dict[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(base)}
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise InputError(f"config: unknown key(s) {unknown} in {where}; known: {sorted(known)}")
+    changes = {}
+    for name, value in overrides.items():
+        current = getattr(base, name)
+        if isinstance(current, DetectorConfig):
+            if not isinstance(value, dict):
+                raise InputError(f"config: {where}.{name} must be a table, got {value!r}")
+            changes[name] = _merge(current, value, f"{where}.{name}")
+            continue
+        expected = type(current) if current is not None else (str, type(None))
+        if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if not isinstance(value, expected) or (isinstance(value, bool)
+                                               and not isinstance(current, bool)):
+            raise InputError(f"config: {where}.{name} must be {type(current).__name__}, got "
+                             f"{value!r}")
+        changes[name] = value
+    return replace(base, **changes)
+
+
+def load_config(preset: str = "quick", path: str | Path | None = None,
+                overrides: dict[str, Any] | None = None) -> RunConfig:
+    """A preset, updated by a config file (``.json`` or ``.toml``), then by ``overrides``
+    (the command line). Unknown keys and wrong types raise :class:`eal.InputError`."""
+    if preset not in PRESETS:
+        raise InputError(f"config: unknown preset {preset!r}; choose from {sorted(PRESETS)}")
+    config = PRESETS[preset]
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"config: file {str(path)!r} does not exist")
+        text = path.read_text()
+        try:
+            if path.suffix == ".toml":
+                import tomllib  # Python >= 3.11
+
+                data = tomllib.loads(text)
+            else:
+                data = json.loads(text)
+        except (ValueError, ImportError) as err:
+            raise InputError(f"config: cannot parse {str(path)!r}: {err}") from err
+        if not isinstance(data, dict):
+            raise InputError(f"config: {str(path)!r} must hold a table of settings")
+        config = _merge(config, data, str(path))
+    if overrides:
+        config = _merge(config, {k: v for k, v in overrides.items() if v is not None},
+                        "the command line")
+    return config

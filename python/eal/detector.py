@@ -1,0 +1,361 @@
+"""The ultralytics YOLO detector, fully offline (design.md §5).
+
+- The initial model is built from a yaml name (``yolov5nu.yaml``, ``yolov5su.yaml``, ...:
+  ultralytics builds the anchor-free "v5u" variants, not the paper's anchor-based YOLOv5) or
+  loaded from a local ``.pt``, then pretrained on frames of the suite's pretraining houses and
+  cached by its configuration, so every run of a sweep starts from the same weights.
+- :meth:`Detector.retrain` always starts again from those initial weights (Algorithm 1).
+- :meth:`Detector.predict` returns boxes, classes, scores and the per-box class-probability
+  vectors that Entropy needs, from the raw head output kept by NMS.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eal.detections import Detections
+from eal.envs.protocol import GroundTruth
+from eal.errors import EalError, InputError
+
+__all__ = ["Detector", "DetectorConfig", "cache_dir", "prepare_ultralytics", "write_yolo_dataset"]
+
+
+def cache_dir() -> Path:
+    """Where pretrained detectors and datasets are cached (``$EAL_CACHE``, default
+    ``~/.cache/eal``)."""
+    return Path(os.environ.get("EAL_CACHE", Path.home() / ".cache" / "eal"))
+
+
+def prepare_ultralytics() -> None:
+    """Makes ultralytics work offline; call before importing it.
+
+    Sets ``YOLO_OFFLINE``, gives it a settings folder, places the TTF font its plotting
+    checks for (matplotlib's DejaVu Sans, under the name it looks up) so that nothing reaches
+    the network, and, on machines without CUDA, hides triton: torch's deterministic mode
+    imports it, and its bundled LLVM crashes next to Mesa's software OpenGL (MuJoCo).
+    """
+    os.environ.setdefault("YOLO_OFFLINE", "1")
+    os.environ.setdefault("YOLO_VERBOSE", "False")
+    config = Path(os.environ.setdefault("YOLO_CONFIG_DIR", str(cache_dir() / "ultralytics")))
+    fonts = config / "Ultralytics"
+    fonts.mkdir(parents=True, exist_ok=True)
+    import matplotlib
+
+    source = Path(matplotlib.__file__).parent / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
+    for name in ("Arial.ttf", "Arial.Unicode.ttf"):
+        if not (fonts / name).exists() and source.exists():
+            shutil.copyfile(source, fonts / name)
+    if "triton" not in sys.modules:
+        import torch
+
+        if not torch.cuda.is_available():
+            sys.modules["triton"] = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Everything that defines a detector's training.
+
+    Attributes:
+        model: a yaml name of ultralytics (``yolov5nu.yaml``, ``yolov5su.yaml``, ``yolov5mu.yaml``,
+            ``yolov5lu.yaml``) or the path of a local ``.pt`` file.
+        image_size: training and inference size in pixels.
+        conf: the confidence threshold of the predictions (paper: 0.2).
+        nms_iou: IoU threshold of NMS.
+        pretrain_houses, pretrain_frames: frames per house (paper: 100 in each of 64 houses).
+        pretrain_min_objects: redraw a random pretraining frame (up to 20 times) until it shows
+            this many labelled objects (paper: 0, frames are plain random; the CPU preset uses 1
+            so that a short pretraining from scratch sees objects in every frame).
+        pretrain_epochs, pretrain_lr: paper: 50 epochs at 0.002 (from COCO weights).
+        retrain_epochs, retrain_lr: adaptation (paper: lr 0.02).
+        retrain_warmup_epochs: ultralytics' warmup of the adaptation (its default: 3); with a
+            few annotated frames there are few iterations, and the warmup's bias learning rate
+            of 0.1 then dominates them, so the CPU preset turns it off.
+        retrain_nominal_batch: ultralytics' ``nbs`` for the adaptation: gradients accumulate
+            over ``nbs / batch`` batches (its default: 64).
+        batch, device, seed: as ultralytics takes them.
+    """
+
+    model: str = "yolov5nu.yaml"
+    image_size: int = 640
+    conf: float = 0.2
+    nms_iou: float = 0.7
+    pretrain_houses: int = 64
+    pretrain_frames: int = 100
+    pretrain_min_objects: int = 0
+    pretrain_epochs: int = 50
+    pretrain_lr: float = 0.002
+    retrain_epochs: int = 50
+    retrain_lr: float = 0.02
+    retrain_warmup_epochs: float = 3.0
+    retrain_nominal_batch: int = 64
+    batch: int = 16
+    device: str = "cpu"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("image_size", self.image_size >= 32 and self.image_size % 32 == 0,
+             "a multiple of 32, at least 32"),
+            ("conf", 0.0 <= self.conf < 1.0, "in [0, 1)"),
+            ("nms_iou", 0.0 < self.nms_iou <= 1.0, "in (0, 1]"),
+            ("pretrain_houses", self.pretrain_houses >= 0, ">= 0"),
+            ("pretrain_frames", self.pretrain_frames >= 0, ">= 0"),
+            ("pretrain_min_objects", self.pretrain_min_objects >= 0, ">= 0"),
+            ("pretrain_epochs", self.pretrain_epochs >= 0, ">= 0"),
+            ("retrain_epochs", self.retrain_epochs >= 1, ">= 1"),
+            ("pretrain_lr", self.pretrain_lr > 0, "> 0"),
+            ("retrain_lr", self.retrain_lr > 0, "> 0"),
+            ("batch", self.batch >= 1, ">= 1"),
+            ("retrain_nominal_batch", self.retrain_nominal_batch >= 1, ">= 1"),
+            ("retrain_warmup_epochs", self.retrain_warmup_epochs >= 0, ">= 0"),
+        ]
+        for name, ok, want in checks:
+            if not ok:
+                raise InputError(f"detector: {name} must be {want}, got {getattr(self, name)!r}")
+        if not (self.model.endswith((".yaml", ".yml")) or self.model.endswith(".pt")):
+            raise InputError(f"detector: model must be a yaml name or a .pt file, got "
+                             f"{self.model!r}")
+        if self.model.endswith(".pt") and not Path(self.model).is_file():
+            raise InputError(f"detector: weights file {self.model!r} does not exist")
+
+    def key(self, class_names: Sequence[str], extra: str = "") -> str:
+        """A hash naming the pretrained weights of this configuration (of the fields that
+        pretraining reads, so that changing the adaptation keeps the cache)."""
+        fields = {k: v for k, v in asdict(self).items()
+                  if not k.startswith("retrain_") and k not in ("conf", "nms_iou", "device")}
+        blob = json.dumps([fields, list(class_names), extra], sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequence[GroundTruth],
+                       class_names: Sequence[str], names: Sequence[str] | None = None) -> Path:
+    """Writes frames and labels as a YOLO dataset (``images/``, ``labels/``, ``data.yaml``).
+
+    Returns the path of ``data.yaml``. Existing files of the same names are replaced.
+    """
+    import cv2
+
+    if len(frames) != len(truths):
+        raise InputError(f"dataset: {len(frames)} frames for {len(truths)} label sets")
+    images, labels = root / "images", root / "labels"
+    images.mkdir(parents=True, exist_ok=True)
+    labels.mkdir(parents=True, exist_ok=True)
+    names = [f"{k:06d}" for k in range(len(frames))] if names is None else list(names)
+    for name, rgb, truth in zip(names, frames, truths, strict=True):
+        h, w = rgb.shape[:2]
+        cv2.imwrite(str(images / f"{name}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        lines = []
+        for (x0, y0, x1, y1), c in zip(truth.boxes, truth.classes, strict=True):
+            lines.append(f"{int(c)} {(x0 + x1) / 2 / w:.6f} {(y0 + y1) / 2 / h:.6f} "
+                         f"{(x1 - x0) / w:.6f} {(y1 - y0) / h:.6f}")
+        (labels / f"{name}.txt").write_text("\n".join(lines) + ("\n" if lines else ""))
+    data = root / "data.yaml"
+    entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
+    data.write_text(f"path: {root.resolve()}\ntrain: images\nval: images\nnames:\n{entries}")
+    return data
+
+
+class Detector:
+    """A YOLO detector with the paper's training protocol.
+
+    Args:
+        config: the training configuration.
+        class_names: the detector's classes (label ids index this list).
+        workdir: where training runs write (weights, ultralytics logs).
+    """
+
+    def __init__(self, config: DetectorConfig, class_names: Sequence[str], workdir: Path,
+                 progress: Callable[[str], None] | None = None) -> None:
+        if not class_names:
+            raise InputError("detector: no class names")
+        prepare_ultralytics()
+        self.config = config
+        self.class_names = list(class_names)
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.progress = progress
+        self._model = None
+        self.weights: Path | None = None
+        self.initial_weights: Path | None = None
+
+    # ----------------------------------------------------------------- weights
+
+    def build(self) -> Path:
+        """The untrained initial model (from the yaml) or the given ``.pt``, as a ``.pt``."""
+        import torch
+        from ultralytics.nn.tasks import DetectionModel
+
+        out = self.workdir / "built.pt"
+        if self.config.model.endswith(".pt"):
+            shutil.copyfile(self.config.model, out)
+            return out
+        torch.manual_seed(self.config.seed)
+        net = DetectionModel(self.config.model, nc=len(self.class_names), verbose=False)
+        net.names = dict(enumerate(self.class_names))
+        torch.save({"model": net, "train_args": {"imgsz": self.config.image_size}}, out)
+        return out
+
+    def pretrain(self, make_dataset: Callable[[Path], Path],
+                 progress: Callable[[str], None] | None = None) -> Path:
+        """Pretrains once per configuration and caches the weights.
+
+        Args:
+            make_dataset: writes the pretraining YOLO dataset into the given folder and
+                returns its ``data.yaml`` (called only on a cache miss).
+
+        Returns:
+            The cached initial weights, also loaded as the current model.
+        """
+        key = self.config.key(self.class_names, getattr(make_dataset, "cache_key", ""))
+        cached = cache_dir() / "detectors" / key / "initial.pt"
+        if not cached.exists():
+            if self.config.pretrain_epochs > 0 and self.config.pretrain_frames > 0:
+                if progress:
+                    progress(f"pretraining detector {key} (cached afterwards)")
+                data = make_dataset(cache_dir() / "datasets" / f"pretrain-{key}")
+                # A yaml builds its head for the dataset's classes; a .pt keeps what matches.
+                weights = self._train(self.config.model, data, self.config.pretrain_epochs,
+                                      self.config.pretrain_lr, f"pretrain-{key}")
+            else:
+                weights = self.build()
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cached.with_suffix(".tmp")
+            shutil.copyfile(weights, tmp)
+            os.replace(tmp, cached)
+        self.initial_weights = cached
+        self.load(cached)
+        return cached
+
+    def load(self, weights: Path) -> None:
+        """Loads ``.pt`` weights as the current model."""
+        from ultralytics import YOLO
+
+        weights = Path(weights)
+        if not weights.is_file():
+            raise InputError(f"detector: weights file {str(weights)!r} does not exist")
+        try:
+            self._model = YOLO(str(weights))
+        except Exception as err:
+            raise InputError(f"detector: cannot load {str(weights)!r}: {err}") from err
+        nc = int(getattr(self._model.model.model[-1], "nc", -1))  # the Detect head
+        if nc != len(self.class_names):
+            raise InputError(f"detector: {str(weights)!r} has {nc} classes, the run has "
+                             f"{len(self.class_names)}")
+        self._model.model.eval()
+        self.weights = weights
+
+    def retrain(self, data_yaml: Path, tag: str) -> Path:
+        """Trains from the initial weights on a YOLO dataset; loads and returns the result."""
+        if self.initial_weights is None:
+            raise EalError("detector: pretrain() (or load initial weights) before retrain()")
+        weights = self._train(self.initial_weights, data_yaml, self.config.retrain_epochs,
+                              self.config.retrain_lr, tag,
+                              warmup_epochs=self.config.retrain_warmup_epochs,
+                              nominal_batch=self.config.retrain_nominal_batch)
+        self.load(weights)
+        return weights
+
+    def _train(self, init: str | Path, data_yaml: Path, epochs: int, lr: float, tag: str,
+               warmup_epochs: float = 3.0, nominal_batch: int = 64) -> Path:
+        from ultralytics import YOLO
+
+        model = YOLO(str(init))
+        if self.progress is not None:
+            report = self.progress
+
+            def epoch_done(trainer) -> None:
+                report(f"  {tag}: epoch {trainer.epoch + 1}/{trainer.epochs}")
+
+            model.add_callback("on_train_epoch_end", epoch_done)
+        model.train(
+            data=str(data_yaml), epochs=epochs, imgsz=self.config.image_size,
+            batch=self.config.batch, lr0=lr, optimizer="SGD", device=self.config.device,
+            workers=0, val=False, plots=False, amp=False, mosaic=1.0, fliplr=0.5, scale=0.5,
+            seed=self.config.seed, deterministic=True, project=str(self.workdir / "train"),
+            name=tag, exist_ok=True, verbose=False, pretrained=True,
+            close_mosaic=max(0, min(10, epochs // 4)), warmup_epochs=warmup_epochs,
+            nbs=nominal_batch,
+        )
+        trainer = model.trainer
+        last = Path(trainer.save_dir) / "weights" / "last.pt"
+        if not last.exists():
+            raise EalError(f"detector: training {tag} wrote no weights in {trainer.save_dir}")
+        return last
+
+    # ----------------------------------------------------------------- inference
+
+    def predict(self, frames: Sequence[np.ndarray], conf: float | None = None,
+                batch: int = 16) -> list[Detections]:
+        """Predictions of uint8 ``(H, W, 3)`` RGB frames.
+
+        Returns, per frame, :class:`Detections` with boxes in the frame's pixels and float32
+        ``(N, C)`` class-probability vectors (the sigmoid class scores of the kept anchor,
+        normalised to sum to one).
+        """
+        import cv2
+        import torch
+        from ultralytics.utils.nms import non_max_suppression
+
+        if self._model is None:
+            raise EalError("detector: no model loaded")
+        conf = self.config.conf if conf is None else conf
+        net = self._model.model
+        net.eval()
+        size = self.config.image_size
+        nc = len(self.class_names)
+        out: list[Detections] = []
+        for start in range(0, len(frames), batch):
+            chunk = frames[start:start + batch]
+            scales, tensors = [], []
+            for rgb in chunk:
+                rgb = np.asarray(rgb)
+                if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+                    raise InputError(f"predict: expected uint8 (H, W, 3) frames, got "
+                                     f"{rgb.dtype} {rgb.shape}")
+                h, w = rgb.shape[:2]
+                scales.append((w / size, h / size))
+                if (h, w) != (size, size):
+                    rgb = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_LINEAR)
+                tensors.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1))
+            x = torch.stack(tensors).float().div_(255.0)
+            with torch.no_grad():
+                raw = net(x)
+                raw = raw[0] if isinstance(raw, list | tuple) else raw
+                kept, index = non_max_suppression(raw, conf, self.config.nms_iou, nc=nc,
+                                                  max_det=300, return_idxs=True)
+            for k, (det, idx) in enumerate(zip(kept, index, strict=True)):
+                det = det.cpu().numpy()
+                sx, sy = scales[k]
+                boxes = det[:, :4] * np.array([sx, sy, sx, sy], np.float32)
+                h, w = chunk[k].shape[:2]
+                # Raw boxes may leave the image (an untrained head): keep them inside.
+                np.clip(boxes, 0, np.array([w, h, w, h], np.float32), out=boxes)
+                keep = idx.reshape(-1).long()
+                probs = raw[k, 4:4 + nc, keep].transpose(0, 1).cpu().numpy().astype(np.float32)
+                probs /= np.maximum(probs.sum(axis=1, keepdims=True), 1e-12)
+                out.append(Detections(boxes, det[:, 5].astype(np.int64), det[:, 4], probs))
+        return out
+
+    def evaluate(self, frames: Sequence[np.ndarray], truths: Sequence[GroundTruth]):
+        """mAP50 and per-class AP50 (:class:`eal.evaluation.DetectionMetrics`) on a labelled
+        set, from predictions at confidence 0.001 (the usual evaluation threshold)."""
+        from eal.evaluation import evaluate
+
+        return evaluate(self.predict(frames, conf=0.001), truths, len(self.class_names))
+
+    @property
+    def detection_model(self):
+        """The underlying ``ultralytics.nn.tasks.DetectionModel`` (for the feature encoder)."""
+        if self._model is None:
+            raise EalError("detector: no model loaded")
+        return self._model.model

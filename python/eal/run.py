@@ -1,0 +1,84 @@
+"""The main job: one run of Algorithm 1 on a house of the embedded suite, end to end."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from eal.config import RunConfig
+from eal.detector import Detector, cache_dir, write_yolo_dataset
+from eal.envs.suite import (
+    PRETRAINING_HOUSES,
+    SUITE_VERSION,
+    make_eval_set,
+    suite_class_names,
+    suite_env,
+)
+from eal.errors import InputError
+from eal.loop import RoundLoop
+from eal.store import write_json
+
+__all__ = ["pretraining_dataset", "run"]
+
+
+def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
+                        min_objects: int = 0) -> Callable[[Path], Path]:
+    """A function writing the pretraining set: random frames of the first ``houses``
+    pretraining houses with their labels (paper: 100 frames in each of 64 houses); a frame
+    with fewer than ``min_objects`` labelled objects is redrawn, up to 20 times."""
+    if houses > len(PRETRAINING_HOUSES):
+        raise InputError(f"pretraining: at most {len(PRETRAINING_HOUSES)} houses, got {houses}")
+
+    def make(root: Path) -> Path:
+        from tqdm.auto import tqdm
+
+        frames, truths = [], []
+        for house in tqdm(PRETRAINING_HOUSES[:houses], desc="pretraining frames", leave=False):
+            with suite_env(house, image_size=image_size) as env:
+                rng = np.random.default_rng([seed, house])
+                states = env.lattice.reachable_states()
+                for _ in range(frames_per_house):
+                    for _try in range(20):
+                        obs = env.teleport(int(states[rng.integers(len(states))]))
+                        truth = env.ground_truth()
+                        if len(truth) >= min_objects:
+                            break
+                    frames.append(obs.rgb)
+                    truths.append(truth)
+        return write_yolo_dataset(root, frames, truths, suite_class_names())
+
+    key = f"{SUITE_VERSION}:{houses}:{frames_per_house}:{seed}:{min_objects}"
+    make.cache_key = key  # type: ignore[attr-defined]
+    return make
+
+
+def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print) -> list[dict]:
+    """Runs ``config`` into the run directory ``out`` and returns the per-round metrics."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
+    det_cfg = config.detector
+    started = time.perf_counter()
+    detector = Detector(det_cfg, suite_class_names(), out / "detector", progress=progress)
+    detector.pretrain(pretraining_dataset(det_cfg.pretrain_houses, det_cfg.pretrain_frames,
+                                          det_cfg.image_size, det_cfg.seed,
+                                          det_cfg.pretrain_min_objects), progress)
+    progress(f"initial detector ready ({time.perf_counter() - started:.0f} s)")
+    eval_set = make_eval_set(lambda: suite_env(config.house, image_size=det_cfg.image_size),
+                             config.house, config.eval_frames, seed=config.seed,
+                             cache_dir=cache_dir() / "evalsets")
+    with suite_env(config.house, image_size=det_cfg.image_size) as env:
+        loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
+                         progress=progress)
+        metrics = loop.run()
+        try:
+            from eal.plots import plot_run
+
+            plot_run(loop, out / "plots")
+        except ImportError:  # matplotlib is optional
+            progress("matplotlib is not installed: no plots")
+    progress(f"done in {time.perf_counter() - started:.0f} s: {out}")
+    return metrics

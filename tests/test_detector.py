@@ -1,0 +1,84 @@
+"""The ultralytics wrapper: configuration checks, offline set-up, predictions with class
+probabilities, and retraining that always starts from the initial weights."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import eal
+from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+from eal.envs.protocol import GroundTruth
+
+pytest.importorskip("torch")
+pytest.importorskip("ultralytics")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [({"image_size": 100}, "multiple of 32"), ({"conf": 1.5}, "conf"),
+     ({"model": "yolov5nu"}, "yaml name or a .pt"), ({"model": "/none/w.pt"}, "does not exist"),
+     ({"retrain_epochs": 0}, "retrain_epochs")],
+)
+def test_bad_detector_config(kwargs, message):
+    with pytest.raises(eal.InputError, match=message):
+        DetectorConfig(**kwargs)
+
+
+@pytest.fixture
+def detector(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    det = Detector(DetectorConfig(image_size=64, pretrain_epochs=0), ["a", "b", "c"],
+                   tmp_path / "work")
+    det.pretrain(lambda root: pytest.fail("no pretraining data is needed"))
+    return det
+
+
+def test_offline_setup_places_the_font(detector):
+    import os
+
+    fonts = Path(os.environ["YOLO_CONFIG_DIR"]) / "Ultralytics"
+    assert (fonts / "Arial.ttf").stat().st_size > 10_000
+
+
+def test_predict_gives_probabilities_per_box(detector):
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (96, 80, 3), dtype=np.uint8) for _ in range(3)]
+    out = detector.predict(frames, conf=0.001)
+    assert len(out) == 3
+    for d in out:
+        assert d.boxes.shape[1] == 4 and d.probs.shape == (len(d), 3)
+        if len(d):
+            np.testing.assert_allclose(d.probs.sum(axis=1), 1.0, rtol=1e-5)
+            assert d.boxes[:, 2].max() <= 80 and d.boxes[:, 3].max() <= 96  # the frame's size
+    with pytest.raises(eal.InputError, match="uint8"):
+        detector.predict([np.zeros((8, 8), np.float32)])
+
+
+def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monkeypatch):
+    calls = []
+
+    def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64):
+        calls.append((Path(init), lr, epochs))
+        return detector.initial_weights
+
+    monkeypatch.setattr(detector, "_train", fake_train)
+    data = write_yolo_dataset(tmp_path / "ds", [np.zeros((64, 64, 3), np.uint8)],
+                              [GroundTruth(np.array([[1, 1, 30, 30]], np.float32),
+                                           np.array([2]))], ["a", "b", "c"])
+    detector.retrain(data, "r1")
+    detector.retrain(data, "r2")
+    assert [c[0] for c in calls] == [detector.initial_weights] * 2
+    assert all(c[1] == 0.02 for c in calls)
+    label = (tmp_path / "ds" / "labels" / "000000.txt").read_text().split()
+    assert label[0] == "2" and float(label[1]) == pytest.approx(15.5 / 64, abs=1e-6)
+
+
+def test_loading_weights_of_another_class_count_is_an_error(detector, tmp_path):
+    other = Detector(DetectorConfig(image_size=64), ["a", "b"], tmp_path / "other")
+    with pytest.raises(eal.InputError, match="has 3 classes, the run has 2"):
+        other.load(detector.initial_weights)
+    with pytest.raises(eal.InputError, match="does not exist"):
+        other.load(tmp_path / "missing.pt")

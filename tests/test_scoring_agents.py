@@ -1,0 +1,110 @@
+"""Scores on hand-made predictions; agents' budgets and legality; the surrogate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import eal
+from eal.agents import AGENTS, AgentContext
+from eal.agents.baselines import sweep_actions
+from eal.detections import Detections
+from eal.envs.protocol import GroundTruth
+from eal.overlap import Camera
+from eal.scoring import ScoringContext, score
+from eal.surrogate import ForestSurrogate
+
+
+def _ctx(predictions, **kw):
+    lattice = eal.Lattice(np.ones((1, 3), bool), 4, 1)
+    states = [lattice.index((0, j, 1, 0)) for j in range(len(predictions))]
+    return ScoringContext(lattice=lattice, camera=Camera(), states=states,
+                          predictions=predictions, rng=np.random.default_rng(0), **kw)
+
+
+APPLE = [[300, 300, 360, 360]]
+
+
+def test_count_entropy_random_oracle_discrepancy():
+    uniform = np.full((1, 4), 0.25)
+    sure = np.array([[1.0, 0, 0, 0]])
+    preds = [Detections(APPLE, [0], [0.9], uniform), Detections(APPLE, [0], [0.9], sure),
+             Detections(np.zeros((0, 4)), [], [], np.zeros((0, 4)))]
+    ctx = _ctx(preds)
+    np.testing.assert_array_equal(score("count", ctx), [1, 1, 0])
+    np.testing.assert_allclose(score("entropy", ctx), [np.log(4), 0.0, 0.0])
+    np.testing.assert_allclose(score("discrepancy", ctx), [0.0, 0.5, 1.0])
+    r1 = score("random", _ctx(preds))
+    r2 = score("random", _ctx(preds))
+    np.testing.assert_array_equal(r1, r2)
+    truths = [GroundTruth(np.zeros((2, 4), np.float32), np.array([0, 1])),
+              GroundTruth(np.zeros((1, 4), np.float32), np.array([1])),
+              GroundTruth(np.zeros((0, 4), np.float32), np.zeros(0, np.int64))]
+    octx = _ctx(preds, truths=truths, class_ap=np.array([0.75, 0.5, np.nan, 0.0]))
+    np.testing.assert_allclose(score("oracle", octx), [0.25 + 0.5, 0.5, 0.0])
+    with pytest.raises(eal.InputError, match="unknown method"):
+        score("magic", ctx)
+    with pytest.raises(eal.InputError, match="ground truth"):
+        score("oracle", ctx)
+
+
+def test_surrogate_ucb_is_high_where_values_are():
+    lattice = eal.Lattice(np.ones((6, 6), bool), 8, 2)
+    states = lattice.reachable_states()[::3]
+    coords = lattice.states_of(states)
+    values = (coords[:, 1] >= 3).astype(float)  # high on the right half
+    sur = ForestSurrogate(lattice, seed=0, n_estimators=30)
+    sur.fit(states, values)
+    ucb = sur.ucb()
+    assert ucb.shape == lattice.shape
+    assert ucb[:, 4:].mean() > ucb[:, :2].mean()
+    again = ForestSurrogate(lattice, seed=0, n_estimators=30)
+    again.fit(states, values)
+    np.testing.assert_array_equal(ucb, again.ucb())
+    with pytest.raises(eal.InputError):
+        sur.fit(states, values[:-1])
+
+
+def _house_lattice():
+    reach = np.ones((10, 12), bool)
+    reach[5, :9] = False  # a wall with a door at the right
+    reach[2:4, 3:5] = False
+    return eal.Lattice(reach, 8, 4)
+
+
+@pytest.mark.parametrize("name", sorted(AGENTS))
+def test_agents_take_legal_actions_for_their_budget(name):
+    lattice = _house_lattice()
+    visited = np.zeros((10, 12), bool)
+    seen_states: list[int] = []
+    rng = np.random.default_rng(1)
+    ctx = AgentContext(lattice=lattice, camera=Camera(), visited=visited,
+                       buffer_states=lambda: np.asarray(seen_states, np.int64),
+                       feedback=lambda: rng.random(len(seen_states)),
+                       rng=np.random.default_rng(0))
+    kwargs = {"n_estimators": 10} if name == "adaptive" else {}
+    agent = AGENTS[name](ctx, **kwargs)
+    state = lattice.index((0, 0, 0, 1))
+    for _ in range(150):
+        action = agent.next_action(state)
+        legal = dict(lattice.transitions(state))
+        assert action in legal, f"{name} took illegal action {action} at {lattice.state(state)}"
+        state = legal[action]
+        i, j, _, _ = lattice.state(state)
+        visited[i, j] = True
+        seen_states.append(state)
+    cells = {lattice.state(s)[:2] for s in seen_states}
+    if name != "random":
+        assert len(cells) > 10, f"{name} explored only {len(cells)} cells"
+    if name == "adaptive":
+        assert agent.destinations and agent.last_ucb is not None
+
+
+def test_sweep_visits_every_yaw_and_pitch():
+    lattice = eal.Lattice(np.ones((1, 1), bool), 8, 4)
+    state = lattice.index((0, 0, 3, 2))
+    seen = {state}
+    for a in sweep_actions(2, 8, 4):
+        state = lattice.step(state, a)
+        seen.add(state)
+    assert len(seen) == 32
