@@ -52,11 +52,27 @@ struct Key {
 }
 
 impl Key {
+    /// Lexicographic order. Every value is finite (validated UCB, non-negative weights), so
+    /// plain float comparisons are exact here and much cheaper than `total_cmp` in the heap.
+    #[inline]
     fn cmp(&self, other: &Key) -> Ordering {
-        self.cost
-            .total_cmp(&other.cost)
-            .then(self.steps.cmp(&other.steps))
-            .then(self.neg_ucb_sum.total_cmp(&other.neg_ucb_sum))
+        if self.cost < other.cost {
+            return Ordering::Less;
+        }
+        if self.cost > other.cost {
+            return Ordering::Greater;
+        }
+        match self.steps.cmp(&other.steps) {
+            Ordering::Equal => {}
+            unequal => return unequal,
+        }
+        if self.neg_ucb_sum < other.neg_ucb_sum {
+            Ordering::Less
+        } else if self.neg_ucb_sum > other.neg_ucb_sum {
+            Ordering::Greater
+        } else {
+            Ordering::Equal
+        }
     }
 }
 
@@ -80,7 +96,10 @@ impl PartialOrd for Entry {
 }
 impl Ord for Entry {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.key.cmp(&self.key).then(other.state.cmp(&self.state))
+        other
+            .key
+            .cmp(&self.key)
+            .then_with(|| other.state.cmp(&self.state))
     }
 }
 
