@@ -30,6 +30,25 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from eal.experiments.sweep import load_sweep, run_sweep
+
+    spec = load_sweep(args.config, args.preset)
+    dirs = run_sweep(spec, Path(args.out), executor=args.executor, workers=args.workers,
+                     address=args.address)
+    print(f"{len(dirs)} runs in {args.out}; aggregate them with: eal report {args.out}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from eal.experiments.report import make_report
+
+    path = make_report(Path(args.dir), Path(args.out) if args.out else None,
+                       repetitions=args.repetitions, seed=args.seed)
+    print(path)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="eal", description="Embodied active learning for "
                                      "object detection under navigation and annotation budgets.")
@@ -45,6 +64,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="the run directory")
     p.set_defaults(handler=_run)
+    w = sub.add_parser("sweep", help="scores x agents x houses x seeds x models, resumable")
+    w.add_argument("--config", required=True, help="the sweep file (.toml or .json)")
+    w.add_argument("--preset", default="quick")
+    w.add_argument("--out", required=True, help="the sweep's folder")
+    w.add_argument("--executor", default="local", choices=["local", "ray"])
+    w.add_argument("--workers", type=int, default=None, help="local processes")
+    w.add_argument("--address", default=None, help="a Ray cluster (default: a local one)")
+    w.set_defaults(handler=_sweep)
+    r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
+                                      "of every finished run under DIR")
+    r.add_argument("dir")
+    r.add_argument("--out", default=None, help="default: DIR/report")
+    r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(handler=_report)
     args = parser.parse_args(argv)
     try:
         return args.handler(args)

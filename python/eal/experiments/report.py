@@ -1,0 +1,195 @@
+"""``eal report DIR``: aggregate every run under a folder the way the paper does.
+
+Per round, the IQM of mAP50 over all runs of a method pooled across houses and seeds, with a
+stratified bootstrap 95 % interval (Figures 3 and 5); the annotated-data characteristics of
+Table I; and the probability of improvement of each method over each other at the last
+round. Outputs: PNG figures, CSV files and a Markdown report that embeds them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eal.errors import InputError
+from eal.experiments.aggregate import probability_of_improvement, stratified_bootstrap_ci
+from eal.store import atomic_write_bytes, write_csv
+
+__all__ = ["RunRecord", "find_runs", "make_report"]
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One finished run: its method, house, seed and per-round metrics."""
+
+    path: Path
+    method: str
+    model: str
+    house: int
+    seed: int
+    rounds: list[dict]
+
+
+def find_runs(root: Path) -> list[RunRecord]:
+    """Every run directory below ``root`` (a folder with ``config.json`` and
+    ``metrics.json``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"report: {str(root)!r} is not a folder")
+    runs = []
+    for metrics_path in sorted(root.rglob("metrics.json")):
+        config_path = metrics_path.with_name("config.json")
+        if not config_path.exists():
+            continue
+        try:
+            config = json.loads(config_path.read_text())
+            metrics = json.loads(metrics_path.read_text())
+        except json.JSONDecodeError as err:
+            raise InputError(f"report: {str(metrics_path.parent)!r} has a broken file: {err}") \
+                from err
+        if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
+            continue  # unfinished: left out
+        runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {config['agent']}",
+                              config["detector"]["model"], int(config["house"]),
+                              int(config["seed"]), metrics["rounds"]))
+    return runs
+
+
+def _num(value) -> float:
+    """A metric as a float; a missing one (JSON null: NaN when written) counts as 0."""
+    return 0.0 if value is None else float(np.nan_to_num(float(value)))
+
+
+def _strata(runs: list[RunRecord], value) -> np.ndarray:
+    """(n_houses, n_seeds) of ``value(run)``; houses with more seeds are cut to the fewest."""
+    by_house: dict[int, list[float]] = defaultdict(list)
+    for r in sorted(runs, key=lambda r: (r.house, r.seed)):
+        by_house[r.house].append(value(r))
+    n = min(len(v) for v in by_house.values())
+    return np.array([v[:n] for _, v in sorted(by_house.items())], np.float64)
+
+
+def _fmt(point: float, low: float, high: float) -> str:
+    return f"{point:.3f} [{low:.3f}, {high:.3f}]"
+
+
+def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_000,
+                seed: int = 0) -> Path:
+    """Writes the report of every finished run under ``root``; returns ``report.md``'s path."""
+    runs = find_runs(root)
+    if not runs:
+        raise InputError(f"report: no finished run under {str(root)!r}")
+    out = Path(out) if out is not None else Path(root) / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
+    for r in runs:
+        groups[(r.model, r.method)].append(r)
+    n_rounds = min(len(r.rounds) for r in runs)
+
+    curve_rows, curves = [], {}
+    for (model, method), members in sorted(groups.items()):
+        points = []
+        for k in range(n_rounds):
+            s = _strata(members, lambda r, k=k: _num(r.rounds[k]["map50"]))
+            p, lo, hi = stratified_bootstrap_ci(s, repetitions=repetitions, seed=seed)
+            points.append((p, lo, hi))
+            curve_rows.append({"model": model, "method": method, "round": k, "iqm_map50": p,
+                               "ci_low": lo, "ci_high": hi, "runs": s.size})
+        curves[(model, method)] = np.array(points)
+    write_csv(out / "map50_by_round.csv", curve_rows)
+
+    table_rows = []
+    for (model, method), members in sorted(groups.items()):
+        def per_round_objects(r):
+            return float(np.mean([_num(m["object_annotations"]) for m in r.rounds[1:]] or [0.0]))
+
+        def final_entropy(r):
+            return _num(r.rounds[-1]["class_entropy_bits"])
+
+        def early_f1(r):
+            values = [m["f1_annot"] for m in r.rounds[1:4] if m.get("f1_annot") is not None]
+            return 100.0 * float(np.mean(values)) if values else 0.0
+
+        row = {"model": model, "method": method, "runs": len(members)}
+        for name, fn in (("object_annotations", per_round_objects),
+                         ("class_entropy_bits", final_entropy), ("f1_annot_pct", early_f1)):
+            p, lo, hi = stratified_bootstrap_ci(_strata(members, fn), repetitions=repetitions,
+                                                seed=seed)
+            row |= {name: p, f"{name}_low": lo, f"{name}_high": hi}
+        table_rows.append(row)
+    write_csv(out / "table1.csv", table_rows)
+
+    poi_rows = []
+    keys = sorted(groups)
+
+    def final_map50(r: RunRecord) -> float:
+        return _num(r.rounds[n_rounds - 1]["map50"])
+
+    for a in keys:
+        for b in keys:
+            if a == b or a[0] != b[0]:
+                continue
+            xa, xb = _strata(groups[a], final_map50), _strata(groups[b], final_map50)
+            if xa.shape[0] != xb.shape[0]:
+                continue
+            p, lo, hi = probability_of_improvement(xa, xb, seed=seed)
+            poi_rows.append({"model": a[0], "x": a[1], "y": b[1], "p_x_beats_y": p,
+                             "ci_low": lo, "ci_high": hi})
+    write_csv(out / "probability_of_improvement.csv", poi_rows)
+
+    figure = _figure(curves, out / "map50_by_round.png")
+    lines = [
+        "# eal report", "",
+        f"{len(runs)} finished runs under `{root}`: "
+        f"{len({r.house for r in runs})} houses, {len({r.seed for r in runs})} seeds, "
+        f"{len(groups)} methods. IQM over runs pooled across houses and seeds, with stratified "
+        f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}).", "",
+        f"![mAP50 per round]({figure.name})", "",
+        "## Annotated data characteristics (Table I)", "",
+        "| model | method | runs | object annotations per round | class entropy (bits) "
+        "| F1 on annotated frames, rounds 1-3 (%) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in table_rows:
+        cells = [_fmt(row[n], row[f"{n}_low"], row[f"{n}_high"])
+                 for n in ("object_annotations", "class_entropy_bits", "f1_annot_pct")]
+        lines.append(f"| {row['model']} | {row['method']} | {row['runs']} | "
+                     + " | ".join(cells) + " |")
+    if poi_rows:
+        lines += ["", "## Probability of improvement (final round mAP50)", "",
+                  "| model | X | Y | P(X > Y) |", "| --- | --- | --- | --- |"]
+        lines += [f"| {r['model']} | {r['x']} | {r['y']} | "
+                  f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'])} |" for r in poi_rows]
+    report = out / "report.md"
+    atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
+    return report
+
+
+def _figure(curves: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = sorted({m for m, _ in curves})
+    fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 3.6), squeeze=False)
+    for ax, model in zip(axes[0], models, strict=True):
+        for (m, method), pts in sorted(curves.items()):
+            if m != model:
+                continue
+            rounds = np.arange(len(pts))
+            ax.plot(rounds, pts[:, 0], marker="o", label=method)
+            ax.fill_between(rounds, pts[:, 1], pts[:, 2], alpha=0.2)
+        ax.set_title(model)
+        ax.set_xlabel("round")
+        ax.set_ylabel("IQM mAP50")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

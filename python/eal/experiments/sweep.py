@@ -1,0 +1,196 @@
+"""``eal sweep``: scores x agents x houses x seeds x models from one config, resumable, on a
+local process pool (default) or a Ray cluster.
+
+A run's directory is named by its settings and a hash of its whole configuration; a run
+whose directory already holds the metrics of every round under the same configuration is
+skipped, so rerunning a sweep after an interruption only runs what is missing. A run that was
+cut off mid-way starts again from its beginning (runs themselves do not resume yet).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from eal.config import RunConfig, load_config
+from eal.errors import InputError
+
+__all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep"]
+
+_AXES = ("scores", "agents", "houses", "seeds", "models")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The base configuration and the values of each axis."""
+
+    base: RunConfig
+    scores: tuple[str, ...]
+    agents: tuple[str, ...]
+    houses: tuple[int, ...]
+    seeds: tuple[int, ...]
+    models: tuple[str, ...]
+
+
+def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
+    """A sweep file (``.toml`` or ``.json``): the axes ``scores``, ``agents``, ``houses``,
+    ``seeds``, ``models`` (lists; each defaults to the base's single value) and any run
+    setting, which applies to every run."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"sweep: file {str(path)!r} does not exist")
+    text = path.read_text()
+    try:
+        if path.suffix == ".toml":
+            import tomllib
+
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except (ValueError, ImportError) as err:
+        raise InputError(f"sweep: cannot parse {str(path)!r}: {err}") from err
+    axes = {k: data.pop(k) for k in _AXES if k in data}
+    for name, values in axes.items():
+        if not isinstance(values, list) or not values:
+            raise InputError(f"sweep: {name} must be a non-empty list, got {values!r}")
+    base = load_config(preset, None, None)
+    if data:
+        tmp = path.with_name(f".{path.stem}.base.json")
+        try:
+            tmp.write_text(json.dumps(data))
+            base = load_config(preset, tmp)
+        finally:
+            tmp.unlink(missing_ok=True)
+    return SweepSpec(
+        base=base,
+        scores=tuple(axes.get("scores", [base.score])),
+        agents=tuple(axes.get("agents", [base.agent])),
+        houses=tuple(int(h) for h in axes.get("houses", [base.house])),
+        seeds=tuple(int(s) for s in axes.get("seeds", [base.seed])),
+        models=tuple(axes.get("models", [base.detector.model])),
+    )
+
+
+def config_hash(config: RunConfig) -> str:
+    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
+    """Every run of the sweep as ``(directory name, configuration)``, validated up front."""
+    runs = []
+    for model in spec.models:
+        for score in spec.scores:
+            for agent in spec.agents:
+                for house in spec.houses:
+                    for seed in spec.seeds:
+                        cfg = replace(spec.base, score=score, agent=agent, house=house,
+                                      seed=seed, detector=replace(spec.base.detector,
+                                                                  model=model))
+                        name = (f"{Path(model).stem}-{score}-{agent}-h{house}-s{seed}-"
+                                f"{config_hash(cfg)}")
+                        runs.append((name, cfg))
+    return runs
+
+
+def is_finished(out: Path, config: RunConfig) -> bool:
+    try:
+        metrics = json.loads((out / "metrics.json").read_text())
+        saved = json.loads((out / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    saved.pop("suite", None)
+    return saved == json.loads(json.dumps(config.to_dict())) and \
+        len(metrics.get("rounds", [])) == config.rounds + 1
+
+
+def _run_one(out: str, config: RunConfig) -> str:
+    from eal.run import run
+
+    run(config, Path(out), progress=lambda line: None)
+    return out
+
+
+def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: int | None = None,
+              address: str | None = None, progress: Callable[[str], None] = print
+              ) -> list[Path]:
+    """Runs every unfinished run of ``spec`` under ``out``; returns every run's directory."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = expand(spec)
+    todo = [(out / name, cfg) for name, cfg in runs if not is_finished(out / name, cfg)]
+    progress(f"sweep: {len(runs)} runs, {len(runs) - len(todo)} already finished, "
+             f"{len(todo)} to run ({executor})")
+    if todo:
+        _pretrain_once([cfg for _, cfg in todo], progress)
+        if executor == "local":
+            _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), progress)
+        elif executor == "ray":
+            _ray(todo, address, progress)
+        else:
+            raise InputError(f"sweep: executor must be local or ray, got {executor!r}")
+    return [out / name for name, _ in runs]
+
+
+def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) -> None:
+    """Pretrains each distinct initial detector before the runs start, so that parallel runs
+    share one cached model instead of racing to train it."""
+    import tempfile
+
+    from eal.detector import Detector
+    from eal.envs.suite import suite_class_names
+    from eal.run import pretraining_dataset
+
+    seen: set[str] = set()
+    for cfg in configs:
+        d = cfg.detector
+        maker = pretraining_dataset(d.pretrain_houses, d.pretrain_frames, d.image_size, d.seed,
+                                    d.pretrain_min_objects)
+        key = d.key(suite_class_names(), maker.cache_key)  # type: ignore[attr-defined]
+        if key in seen:
+            continue
+        seen.add(key)
+        with tempfile.TemporaryDirectory() as work:
+            Detector(d, suite_class_names(), Path(work), progress=progress).pretrain(maker,
+                                                                                    progress)
+
+
+def _local(todo: list[tuple[Path, RunConfig]], workers: int,
+           progress: Callable[[str], None]) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: neither torch's threads nor an OpenGL context survive a fork.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_run_one, str(path), cfg): path for path, cfg in todo}
+        for done, future in enumerate(as_completed(futures), 1):
+            future.result()
+            progress(f"sweep: {done}/{len(todo)} done ({futures[future].name})")
+
+
+def _ray(todo: list[tuple[Path, RunConfig]], address: str | None,
+         progress: Callable[[str], None]) -> None:
+    try:
+        import ray
+    except ImportError as err:
+        raise InputError("sweep: the Ray executor needs ray: pip install 'eal[ray]'") from err
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
+        remote = ray.remote(num_gpus=gpus, num_cpus=1)(_run_one)
+        pending = [remote.remote(str(path), cfg) for path, cfg in todo]
+        done = 0
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                done += 1
+                progress(f"sweep: {done}/{len(todo)} done ({Path(ray.get(ref)).name})")
+    finally:
+        if started:
+            ray.shutdown()
+

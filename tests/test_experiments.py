@@ -1,0 +1,91 @@
+"""IQM, the stratified bootstrap and the probability of improvement against hand-computed
+cases; the report on a tiny synthetic results folder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import eal
+from eal.experiments import (
+    interquartile_mean,
+    probability_of_improvement,
+    stratified_bootstrap_ci,
+)
+from eal.experiments.report import find_runs, make_report
+
+
+def test_iqm_by_hand():
+    # Sorted: -50, 1, 2, 3, 4, 5, 6, 100; trim 2 from each end -> mean of 2, 3, 4, 5.
+    assert interquartile_mean(np.array([100.0, 1, 2, 3, 4, 5, 6, -50])) == 3.5
+    # 5 values: trim 1 from each end.
+    assert interquartile_mean(np.array([1.0, 2, 3, 4, 10])) == 3.0
+    assert interquartile_mean(np.array([7.0])) == 7.0
+    np.testing.assert_allclose(interquartile_mean(np.arange(8.0).reshape(2, 4)), [1.5, 5.5])
+    with pytest.raises(eal.InputError):
+        interquartile_mean(np.zeros(0))
+
+
+def test_bootstrap_is_seeded_and_stratified():
+    # House 0 always scores 0, house 1 always 1: every replicate keeps both houses, so the
+    # pooled mean is exactly 0.5 in every replicate.
+    s = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    mean = lambda x: x.mean(axis=-1)  # noqa: E731
+    assert stratified_bootstrap_ci(s, mean, repetitions=500) == (0.5, 0.5, 0.5)
+    rng = np.random.default_rng(0)
+    noisy = rng.normal(size=(4, 6))
+    a = stratified_bootstrap_ci(noisy, repetitions=2000, seed=3)
+    b = stratified_bootstrap_ci(noisy, repetitions=2000, seed=3)
+    assert a == b and a[1] <= a[0] <= a[2]
+    assert a != stratified_bootstrap_ci(noisy, repetitions=2000, seed=4)
+    with pytest.raises(eal.InputError):
+        stratified_bootstrap_ci(np.array([[np.nan]]))
+
+
+def test_probability_of_improvement_by_hand():
+    x = np.array([[1.0, 2.0]])
+    y = np.array([[0.0, 2.0]])
+    # Pairs: 1>0, 1<2, 2>0, 2=2 -> (2 + 0.5) / 4.
+    p, lo, hi = probability_of_improvement(x, y, repetitions=200)
+    assert p == pytest.approx(0.625) and 0 <= lo <= hi <= 1
+    assert probability_of_improvement(y, x, repetitions=10)[0] == pytest.approx(0.375)
+    with pytest.raises(eal.InputError):
+        probability_of_improvement(np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+def _fake_run(root, score, house, seed, final):
+    d = root / f"{score}-h{house}-s{seed}"
+    d.mkdir(parents=True)
+    cfg = {"score": score, "agent": "adaptive", "house": house, "seed": seed, "rounds": 2,
+           "detector": {"model": "yolov5nu.yaml"}}
+    (d / "config.json").write_text(json.dumps(cfg))
+    rounds = [{"round": k, "map50": final * k / 2, "object_annotations": 3 * k,
+               "class_entropy_bits": 1.0 + k, "f1_annot": 0.5 if k else None}
+              for k in range(3)]
+    (d / "metrics.json").write_text(json.dumps({"rounds": rounds}))
+
+
+def test_report_on_a_synthetic_results_folder(tmp_path):
+    for house in (1000, 1001):
+        for seed in (0, 1, 2):
+            _fake_run(tmp_path, "discrepancy", house, seed, 0.5 + 0.01 * seed)
+            _fake_run(tmp_path, "random", house, seed, 0.2 + 0.01 * seed)
+    unfinished = tmp_path / "half"
+    unfinished.mkdir()
+    (unfinished / "config.json").write_text(json.dumps({"rounds": 5}))
+    (unfinished / "metrics.json").write_text(json.dumps({"rounds": [{}]}))
+    assert len(find_runs(tmp_path)) == 12
+    report = make_report(tmp_path, repetitions=300)
+    text = report.read_text()
+    assert "discrepancy / adaptive" in text and "random / adaptive" in text
+    assert (report.parent / "map50_by_round.png").stat().st_size > 1000
+    curves = (report.parent / "map50_by_round.csv").read_text().splitlines()
+    assert len(curves) == 1 + 2 * 3
+    poi = (report.parent / "probability_of_improvement.csv").read_text()
+    assert "discrepancy / adaptive,random / adaptive,1.0" in poi
+    table = (report.parent / "table1.csv").read_text()
+    assert "4.5" in table.splitlines()[1] or "4.5" in table  # object annotations 3, 6 -> 4.5
+    with pytest.raises(eal.InputError, match="no finished run"):
+        make_report(tmp_path / "half")

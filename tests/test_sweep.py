@@ -1,0 +1,85 @@
+"""``eal sweep``: expansion, resumption (finished runs are skipped), the local executor and the
+Ray executor on a local Ray instance, each with two tiny real runs."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import eal
+from eal.experiments.report import make_report
+from eal.experiments.sweep import expand, is_finished, load_sweep, run_sweep
+
+pytest.importorskip("mujoco")
+pytest.importorskip("ultralytics")
+
+TINY = {
+    "scores": ["discrepancy", "random"], "houses": [1000], "seeds": [0],
+    "rounds": 1, "steps": 6, "annotations": 2, "eval_frames": 3, "forest_trees": 5,
+    "detector": {"image_size": 96, "pretrain_houses": 1, "pretrain_frames": 3,
+                 "pretrain_epochs": 1, "retrain_epochs": 1, "batch": 4},
+}
+
+
+@pytest.fixture
+def sweep_file(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "sweep.json"
+    path.write_text(json.dumps(TINY))
+    return path
+
+
+def test_expand_and_bad_sweeps(tmp_path, sweep_file):
+    spec = load_sweep(sweep_file)
+    runs = expand(spec)
+    assert len(runs) == 2 and len({name for name, _ in runs}) == 2
+    assert {cfg.score for _, cfg in runs} == {"discrepancy", "random"}
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"scores": "discrepancy"}))
+    with pytest.raises(eal.InputError, match="non-empty list"):
+        load_sweep(bad)
+    bad.write_text(json.dumps({"scores": ["magic"]}))
+    with pytest.raises(eal.InputError, match="score must be one of"):
+        expand(load_sweep(bad))
+    bad.write_text(json.dumps({"roundz": 2}))
+    with pytest.raises(eal.InputError, match="unknown key"):
+        load_sweep(bad)
+
+
+@pytest.mark.slow
+def test_local_sweep_runs_then_skips_finished_runs(tmp_path, sweep_file):
+    spec = load_sweep(sweep_file)
+    out = tmp_path / "sweep"
+    lines: list[str] = []
+    dirs = run_sweep(spec, out, workers=2, progress=lines.append)
+    assert all(is_finished(d, cfg) for d, (_, cfg) in zip(dirs, expand(spec), strict=True))
+    lines.clear()
+    run_sweep(spec, out, workers=2, progress=lines.append)
+    assert "2 already finished, 0 to run" in lines[0]
+    # A run whose metrics were cut short is run again.
+    metrics = dirs[0] / "metrics.json"
+    data = json.loads(metrics.read_text())
+    data["rounds"] = data["rounds"][:1]
+    metrics.write_text(json.dumps(data))
+    lines.clear()
+    run_sweep(spec, out, workers=1, progress=lines.append)
+    assert "1 already finished, 1 to run" in lines[0]
+    assert make_report(out, repetitions=200).exists()
+
+
+@pytest.mark.slow
+def test_ray_executor_on_a_local_instance(tmp_path, sweep_file):
+    pytest.importorskip("ray")
+    spec = load_sweep(sweep_file)
+    dirs = run_sweep(spec, tmp_path / "ray", executor="ray", progress=lambda s: None)
+    assert all(is_finished(d, cfg) for d, (_, cfg) in zip(dirs, expand(spec), strict=True))
+
+
+def test_shipped_sweep_files_expand():
+    from pathlib import Path
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    assert len(expand(load_sweep(configs / "sweep-cpu.toml"))) == 20
+    assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
+    assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400
