@@ -156,3 +156,21 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
     saved = json.loads((out / "config.json").read_text())
     assert saved["score"] == "entropy" and saved["detector"]["image_size"] == 160
     assert main(["run", "--config", str(path), "--out", str(out), "--agent", "nope"]) == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--preset", "huge"], "unknown preset"),
+        (["run", "--resume", "/nonexistent/run"], "holds no run"),
+        (["run", "--config", "/nonexistent.toml"], "does not exist"),
+        (["run", "--score", "magic"], "score must be one of"),
+        (["report", "/nonexistent/dir"], "is not a folder"),
+        (["sweep", "--config", "/nonexistent.toml", "--out", "/tmp/x"], "does not exist"),
+    ],
+)
+def test_cli_bad_options_exit_2_with_a_message(argv, message, capsys):
+    from eal.cli import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

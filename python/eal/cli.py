@@ -13,8 +13,13 @@ __all__ = ["main"]
 
 def _run(args: argparse.Namespace) -> int:
     from eal.config import load_config
-    from eal.run import run
+    from eal.run import resume, run
 
+    if args.resume is not None:
+        metrics = resume(Path(args.resume))
+        print(f"mAP50: round 0 {metrics[0]['map50']:.4f} -> round {metrics[-1]['round']} "
+              f"{metrics[-1]['map50']:.4f}")
+        return 0
     overrides = {"score": args.score, "agent": args.agent, "house": args.house,
                  "seed": args.seed}
     config = load_config(args.preset, args.config, overrides)
@@ -63,6 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--house", type=int, default=None, help="adaptation house seed")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="the run directory")
+    p.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the interrupted run in DIR (its config.json)")
     p.set_defaults(handler=_run)
     w = sub.add_parser("sweep", help="scores x agents x houses x seeds x models, resumable")
     w.add_argument("--config", required=True, help="the sweep file (.toml or .json)")

@@ -72,6 +72,12 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """The configuration a run directory's ``config.json`` holds (checked as a file is)."""
+        data = {k: v for k, v in data.items() if k != "suite"}
+        return _merge(PRESETS["quick"], data, "config.json")
+
 
 PRESETS: dict[str, RunConfig] = {
     # Sized for a 2-core CPU: a small detector from scratch at 320 px, a short budget.

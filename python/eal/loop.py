@@ -8,6 +8,7 @@ buffer once the oracle has labelled them.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,14 +18,14 @@ import numpy as np
 
 from eal.agents import AGENTS, AgentContext
 from eal.config import RunConfig
-from eal.detections import Detections
+from eal.detections import Detections, flatten
 from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import Environment, GroundTruth
 from eal.evaluation import class_entropy, f1_score
 from eal.features import make_encoder
 from eal.scoring import ScoringContext, score
 from eal.selection import FrameObjects, select, stage_one
-from eal.store import write_csv, write_json
+from eal.store import atomic_write_bytes, read_json, write_csv, write_json
 
 __all__ = ["CollectionBuffer", "RoundLoop"]
 
@@ -156,15 +157,27 @@ class RoundLoop:
 
     # ------------------------------------------------------------------ the run
 
-    def run(self) -> list[dict]:
+    def run(self, resume: bool = False) -> list[dict]:
+        """Runs every round; with ``resume``, continues from the last finished round saved in
+        the run directory (a partial round is redone, with the oracle's saved answers)."""
         cfg = self.config
-        obs = self.env.reset(seed=cfg.seed)
-        t0 = time.perf_counter()
-        map50, ap50 = self._evaluate()
-        self._record(0, map50, ap50, [], float("nan"), {"evaluate": time.perf_counter() - t0})
-        self.progress(f"round 0: mAP50 {map50:.4f} (initial model)")
-        self._save_weights(0)
-        for r in range(1, cfg.rounds + 1):
+        restored = self._restore() if resume else None
+        if restored is None:
+            obs = self.env.reset(seed=cfg.seed)
+            t0 = time.perf_counter()
+            map50, ap50 = self._evaluate()
+            self._record(0, map50, ap50, [], float("nan"),
+                         {"evaluate": time.perf_counter() - t0})
+            self.progress(f"round 0: mAP50 {map50:.4f} (initial model)")
+            self._save_weights(0)
+            self._checkpoint(0, obs.state)
+            first = 1
+        else:
+            last, obs = restored
+            self.progress(f"resuming after round {last}")
+            self._write_records()
+            first = last + 1
+        for r in range(first, cfg.rounds + 1):
             times: dict[str, float] = {}
             t = time.perf_counter()
             obs = self._collect(obs, r)
@@ -183,7 +196,7 @@ class RoundLoop:
             times["select"] = time.perf_counter() - t
 
             t = time.perf_counter()
-            labels = self.oracle(chosen)
+            labels = self._answers(chosen)
             times["annotate"] = time.perf_counter() - t
             f1 = f1_score([self.buffer.predictions[f] for f in chosen], labels)
             for f, gt in zip(chosen, labels, strict=True):
@@ -206,9 +219,97 @@ class RoundLoop:
             times["evaluate"] = time.perf_counter() - t
             self._record(r, map50, ap50, labels, f1, times)
             self._save_weights(r)
+            self._checkpoint(r, obs.state)
             self.progress(f"round {r}: mAP50 {map50:.4f}, {len(chosen)} frames annotated, "
                           f"F1 on them {f1:.3f}")
         return self.metrics
+
+    # ------------------------------------------------------------------ persistence
+
+    def _answers(self, frames: list[int]) -> list[GroundTruth]:
+        """The oracle's labels of ``frames``: each answer is saved (atomically) as soon as it
+        is given and never asked for again, also across an interruption."""
+        folder = self.out / "oracle"
+        answers: dict[int, GroundTruth] = {}
+        for f in frames:
+            path = folder / f"frame_{f:06d}.json"
+            if path.exists():
+                saved = read_json(path)
+                answers[f] = GroundTruth(np.asarray(saved["boxes"], np.float32).reshape(-1, 4),
+                                         np.asarray(saved["classes"], np.int64))
+        missing = [f for f in frames if f not in answers]
+        if missing:
+            for f, gt in zip(missing, self.oracle(missing), strict=True):
+                write_json(folder / f"frame_{f:06d}.json",
+                           {"frame": f, "state": self.buffer.states[f], "boxes": gt.boxes,
+                            "classes": gt.classes})
+                answers[f] = gt
+        return [answers[f] for f in frames]
+
+    def _checkpoint(self, r: int, state: int) -> None:
+        """Everything a resumed run needs, at the end of round ``r``: the buffer's states (the
+        frames' references: they are re-rendered from them) and predictions, the annotated
+        frames, the generators' states, the agent's state (weights: ``_save_weights``)."""
+        import io
+
+        boxes, classes, scores, offsets = flatten(self.buffer.predictions)
+        probs = [p.probs for p in self.buffer.predictions]
+        n_classes = len(self.detector.class_names)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, boxes=boxes, classes=classes, scores=scores, offsets=offsets,
+                            probs=np.concatenate([p if p is not None else
+                                                  np.zeros((0, n_classes), np.float32)
+                                                  for p in probs]).reshape(-1, n_classes)
+                            if probs else np.zeros((0, n_classes), np.float32))
+        atomic_write_bytes(self.out / "state" / f"predictions_{r:02d}.npz", buf.getvalue())
+        write_json(self.out / "state" / f"round_{r:02d}.json", {
+            "round": r, "env_state": state, "trajectory": self.trajectory,
+            "buffer_states": self.buffer.states, "annotated": sorted(self.annotated),
+            "visited": np.flatnonzero(self.visited).tolist(),
+            "rng": self.rng.bit_generator.state, "agent": self.agent.state_dict(),
+            "class_ap": self.class_ap, "metrics": self.metrics,
+        })
+
+    def _load_predictions(self, r: int) -> list[Detections] | None:
+        path = self.out / "state" / f"predictions_{r:02d}.npz"
+        if not path.exists():
+            return None
+        with np.load(path) as data:
+            offsets = data["offsets"]
+            if len(offsets) != len(self.buffer) + 1:
+                return None
+            return [Detections(data["boxes"][a:b], data["classes"][a:b], data["scores"][a:b],
+                               data["probs"][a:b])
+                    for a, b in itertools.pairwise(offsets)]
+
+    def _restore(self):
+        saved = sorted((self.out / "state").glob("round_*.json"))
+        if not saved:
+            return None
+        state = read_json(saved[-1])
+        r = int(state["round"])
+        weights = self.out / "weights" / f"round_{r:02d}.pt"
+        if r > 0:
+            self.detector.load(weights)
+        for s in state["buffer_states"]:
+            obs = self.env.teleport(int(s))
+            self.buffer.add(obs.rgb, obs.state, Detections.empty())
+        saved_predictions = self._load_predictions(r)
+        if saved_predictions is not None:
+            self.buffer.predictions = saved_predictions
+        elif len(self.buffer):
+            self.buffer.predictions = self.detector.predict(self.buffer.frames)
+        self.trajectory = [int(s) for s in state["trajectory"]]
+        self.visited.flat[np.asarray(state["visited"], np.int64)] = True
+        self.annotated = dict(zip(state["annotated"],
+                                  self._answers([int(f) for f in state["annotated"]]),
+                                  strict=True))
+        self.class_ap = np.asarray(state["class_ap"], np.float64)
+        self.metrics = state["metrics"]
+        self.agent.load_state_dict(state["agent"])
+        self.agent.on_retrain()  # may draw from self.rng (the random score): restore it after
+        self.rng.bit_generator.state = state["rng"]
+        return r, self.env.teleport(int(state["env_state"]))
 
     def _collect(self, obs, round_index: int):
         from tqdm.auto import tqdm
@@ -240,6 +341,9 @@ class RoundLoop:
             **{f"time_{k}_s": v for k, v in times.items()},
         }
         self.metrics.append({**row, "ap50": ap50.tolist()})
+        self._write_records()
+
+    def _write_records(self) -> None:
         write_json(self.out / "metrics.json", {"class_names": self.detector.class_names,
                                                "rounds": self.metrics})
         write_csv(self.out / "metrics.csv", [{k: v for k, v in m.items() if k != "ap50"}
@@ -267,9 +371,6 @@ class RoundLoop:
                                   names=[f"frame{f:06d}" for f in frames])
 
     def _save_weights(self, r: int) -> None:
-        import shutil
-
         if self.detector.weights is not None:
             dest = self.out / "weights" / f"round_{r:02d}.pt"
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(self.detector.weights, dest)
+            atomic_write_bytes(dest, Path(self.detector.weights).read_bytes())

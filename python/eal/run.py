@@ -21,7 +21,7 @@ from eal.errors import InputError
 from eal.loop import RoundLoop
 from eal.store import write_json
 
-__all__ = ["pretraining_dataset", "run"]
+__all__ = ["pretraining_dataset", "resume", "run"]
 
 
 def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
@@ -55,11 +55,17 @@ def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, see
     return make
 
 
-def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print) -> list[dict]:
-    """Runs ``config`` into the run directory ``out`` and returns the per-round metrics."""
+def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
+        resume: bool = False) -> list[dict]:
+    """Runs ``config`` into the run directory ``out`` and returns the per-round metrics.
+
+    With ``resume``, continues the interrupted run in ``out`` (same configuration) from its
+    last finished round; the result is the same as an uninterrupted run's.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
+    if not resume:
+        write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
     det_cfg = config.detector
     started = time.perf_counter()
     detector = Detector(det_cfg, suite_class_names(), out / "detector", progress=progress)
@@ -73,7 +79,7 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print) -
     with suite_env(config.house, image_size=det_cfg.image_size) as env:
         loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
                          progress=progress)
-        metrics = loop.run()
+        metrics = loop.run(resume=resume)
         try:
             from eal.plots import plot_run
 
@@ -82,3 +88,13 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print) -
             progress("matplotlib is not installed: no plots")
     progress(f"done in {time.perf_counter() - started:.0f} s: {out}")
     return metrics
+
+
+def resume(out: Path, progress: Callable[[str], None] = print) -> list[dict]:
+    """Continues the interrupted run in ``out`` with its saved configuration."""
+    from eal.store import read_json
+
+    path = Path(out) / "config.json"
+    if not path.exists():
+        raise InputError(f"resume: {str(out)!r} holds no run (no config.json)")
+    return run(RunConfig.from_dict(read_json(path)), Path(out), progress, resume=True)

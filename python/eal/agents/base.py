@@ -63,6 +63,16 @@ class Agent:
     def on_retrain(self) -> None:
         """Called after each retrain (predictions, and so scores, have changed)."""
 
+    def state_dict(self) -> dict:
+        """What a resumed run needs to continue exactly as an uninterrupted one."""
+        return {"rng": self.ctx.rng.bit_generator.state, "queue": list(self._queue),
+                "destinations": list(self.destinations)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.ctx.rng.bit_generator.state = state["rng"]
+        self._queue = deque(int(a) for a in state["queue"])
+        self.destinations = [int(d) for d in state["destinations"]]
+
     def path_to(self, state: int, goal: int) -> list[int]:
         return list(self.ctx.lattice.shortest_path(state, goal))
 

@@ -80,6 +80,14 @@ class FrontierAgent(Agent):
         self.observe(state)
         return super().next_action(state)
 
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "seen": np.flatnonzero(self.seen).tolist()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        self.seen[:] = False
+        self.seen.flat[np.asarray(state["seen"], np.int64)] = True
+
     def plan(self, state: int) -> list[int]:
         lattice = self.ctx.lattice
         free = lattice.reachable

@@ -3,8 +3,8 @@ local process pool (default) or a Ray cluster.
 
 A run's directory is named by its settings and a hash of its whole configuration; a run
 whose directory already holds the metrics of every round under the same configuration is
-skipped, so rerunning a sweep after an interruption only runs what is missing. A run that was
-cut off mid-way starts again from its beginning (runs themselves do not resume yet).
+skipped, and a run cut off mid-way resumes from its last finished round, so rerunning a sweep
+after an interruption only does what is missing.
 """
 
 from __future__ import annotations
@@ -110,7 +110,13 @@ def is_finished(out: Path, config: RunConfig) -> bool:
 def _run_one(out: str, config: RunConfig) -> str:
     from eal.run import run
 
-    run(config, Path(out), progress=lambda line: None)
+    path = Path(out)
+    started = (path / "config.json").exists() and any((path / "state").glob("round_*.json"))
+    if started:
+        saved = json.loads((path / "config.json").read_text())
+        saved.pop("suite", None)
+        started = saved == json.loads(json.dumps(config.to_dict()))
+    run(config, path, progress=lambda line: None, resume=started)
     return out
 
 
