@@ -12,7 +12,7 @@ from eal.detector import DetectorConfig
 from eal.errors import InputError
 from eal.scoring import SCORES
 
-__all__ = ["PRESETS", "RunConfig", "load_config"]
+__all__ = ["PRESETS", "RunConfig", "apply_settings", "load_config", "read_settings"]
 
 
 @dataclass(frozen=True)
@@ -123,6 +123,32 @@ def _merge(base: Any, overrides: dict[str, Any], where: str) -> Any:
     return replace(base, **changes)
 
 
+def read_settings(path: str | Path) -> dict[str, Any]:
+    """The table of settings in a ``.toml`` or ``.json`` file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"config: file {str(path)!r} does not exist")
+    text = path.read_text()
+    try:
+        if path.suffix == ".toml":
+            import tomllib  # Python >= 3.11
+
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except (ValueError, ImportError) as err:
+        raise InputError(f"config: cannot parse {str(path)!r}: {err}") from err
+    if not isinstance(data, dict):
+        raise InputError(f"config: {str(path)!r} must hold a table of settings")
+    return data
+
+
+def apply_settings(config: RunConfig, settings: dict[str, Any], where: str) -> RunConfig:
+    """``config`` updated by a table of settings; unknown keys and wrong types raise
+    :class:`eal.InputError` naming ``where`` and the key."""
+    return _merge(config, settings, where)
+
+
 def load_config(preset: str = "quick", path: str | Path | None = None,
                 overrides: dict[str, Any] | None = None) -> RunConfig:
     """A preset, updated by a config file (``.json`` or ``.toml``), then by ``overrides``
@@ -131,22 +157,7 @@ def load_config(preset: str = "quick", path: str | Path | None = None,
         raise InputError(f"config: unknown preset {preset!r}; choose from {sorted(PRESETS)}")
     config = PRESETS[preset]
     if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"config: file {str(path)!r} does not exist")
-        text = path.read_text()
-        try:
-            if path.suffix == ".toml":
-                import tomllib  # Python >= 3.11
-
-                data = tomllib.loads(text)
-            else:
-                data = json.loads(text)
-        except (ValueError, ImportError) as err:
-            raise InputError(f"config: cannot parse {str(path)!r}: {err}") from err
-        if not isinstance(data, dict):
-            raise InputError(f"config: {str(path)!r} must hold a table of settings")
-        config = _merge(config, data, str(path))
+        config = _merge(config, read_settings(path), str(path))
     if overrides:
         config = _merge(config, {k: v for k, v in overrides.items() if v is not None},
                         "the command line")

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from eal.config import RunConfig, load_config
+from eal.config import RunConfig, apply_settings, load_config, read_settings
 from eal.errors import InputError
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep"]
@@ -40,31 +40,12 @@ def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
     """A sweep file (``.toml`` or ``.json``): the axes ``scores``, ``agents``, ``houses``,
     ``seeds``, ``models`` (lists; each defaults to the base's single value) and any run
     setting, which applies to every run."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"sweep: file {str(path)!r} does not exist")
-    text = path.read_text()
-    try:
-        if path.suffix == ".toml":
-            import tomllib
-
-            data = tomllib.loads(text)
-        else:
-            data = json.loads(text)
-    except (ValueError, ImportError) as err:
-        raise InputError(f"sweep: cannot parse {str(path)!r}: {err}") from err
+    data = read_settings(path)
     axes = {k: data.pop(k) for k in _AXES if k in data}
     for name, values in axes.items():
         if not isinstance(values, list) or not values:
             raise InputError(f"sweep: {name} must be a non-empty list, got {values!r}")
-    base = load_config(preset, None, None)
-    if data:
-        tmp = path.with_name(f".{path.stem}.base.json")
-        try:
-            tmp.write_text(json.dumps(data))
-            base = load_config(preset, tmp)
-        finally:
-            tmp.unlink(missing_ok=True)
+    base = apply_settings(load_config(preset), data, str(path))
     return SweepSpec(
         base=base,
         scores=tuple(axes.get("scores", [base.score])),
