@@ -216,3 +216,25 @@ def test_step_of_an_illegal_action_stays_and_bad_action_raises():
     assert lattice.step(s, eal.Action.MOVE_AHEAD) == s
     with pytest.raises(eal.InputError, match="action"):
         lattice.step(s, 8)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32))
+def test_plan_with_arbitrary_floats_matches_reference_costs(seed):
+    """Non-dyadic UCB values: costs and acquisition values agree to rounding."""
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(2, 7, size=2)
+    reachable = rng.random((h, w)) > 0.25
+    reachable[0, 0] = True
+    lattice = eal.Lattice(reachable, 8, 2)
+    ucb = rng.normal(size=lattice.shape) * 10 ** rng.uniform(-3, 3)
+    visited = rng.random((h, w)) > 0.6
+    try:
+        p = eal.plan(lattice, ucb, visited, (0, 0, 0, 0), candidates="all")
+    except eal.PlanningError:
+        return
+    cand = [tuple(int(v) for v in c) for c in p.candidates]
+    alpha, keys = reference.plan(reachable, 8, 2, ucb, visited, (0, 0, 0, 0), cand)
+    np.testing.assert_allclose(p.alpha, alpha, rtol=1e-9, atol=1e-12)
+    assert p.cost == pytest.approx(keys[p.destination][0], rel=1e-12, abs=1e-12)
+    assert len(p.path) == keys[p.destination][1]

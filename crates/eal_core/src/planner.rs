@@ -105,6 +105,61 @@ impl Ord for Entry {
 
 const NO_PREDECESSOR: u32 = u32::MAX;
 
+/// A monotone priority queue for Dijkstra: a radix heap on the bits of the path cost (for
+/// non-negative finite doubles the bit pattern orders like the value), plus a binary heap for
+/// the entries whose cost equals the last one popped, which it orders by the rest of the key
+/// (steps, then UCB, then state). Pushes cost no comparison; each entry moves down the radix
+/// buckets a few times at most. Entries must never cost less than the last one popped.
+struct RadixQueue {
+    buckets: Vec<Vec<(u64, Key, u32)>>,
+    ties: BinaryHeap<Entry>,
+    last: u64,
+}
+
+impl RadixQueue {
+    fn new() -> Self {
+        RadixQueue {
+            buckets: (0..65).map(|_| Vec::new()).collect(),
+            ties: BinaryHeap::new(),
+            last: 0,
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, key: Key, state: u32) {
+        let bits = key.cost.to_bits();
+        if bits == self.last {
+            self.ties.push(Entry { key, state });
+        } else {
+            let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
+            self.buckets[bucket].push((bits, key, state));
+        }
+    }
+
+    fn pop(&mut self) -> Option<Entry> {
+        if self.ties.is_empty() {
+            let index = self.buckets.iter().position(|b| !b.is_empty())?;
+            let items = std::mem::take(&mut self.buckets[index]);
+            self.last = items.iter().map(|item| item.0).min()?;
+            for (bits, key, state) in items.iter().copied() {
+                if bits == self.last {
+                    self.ties.push(Entry { key, state });
+                } else {
+                    let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
+                    self.buckets[bucket].push((bits, key, state));
+                }
+            }
+            // Give the emptied bucket its allocation back for the next round of pushes.
+            let mut spare = items;
+            spare.clear();
+            if self.buckets[index].is_empty() {
+                self.buckets[index] = spare;
+            }
+        }
+        self.ties.pop()
+    }
+}
+
 /// Plans one decision. `ucb` has one value per state (C order over `(H, W, n_yaw, n_pitch)`),
 /// `visited` one flag per cell (row-major `(H, W)`), `start` is a flat state index.
 pub fn plan(
@@ -167,18 +222,15 @@ pub fn plan(
         }
     }
 
-    // A lazy heap: a state is pushed again when its label improves; stale entries are
-    // skipped when popped (an indexed decrease-key heap measured slower here).
-    let mut heap = BinaryHeap::new();
+    // A lazy queue: a state is pushed again when its label improves; stale entries are
+    // skipped when popped.
+    let mut heap = RadixQueue::new();
     key[start] = Key {
         cost: 0.0,
         steps: 0,
         neg_ucb_sum: 0.0,
     };
-    heap.push(Entry {
-        key: key[start],
-        state: start as u32,
-    });
+    heap.push(key[start], start as u32);
     while let Some(Entry { key: k, state }) = heap.pop() {
         let s = state as usize;
         if settled[s] {
@@ -208,10 +260,7 @@ pub fn plan(
                 key[next] = candidate;
                 predecessor[next] = state;
                 via[next] = action.id();
-                heap.push(Entry {
-                    key: candidate,
-                    state: next as u32,
-                });
+                heap.push(candidate, next as u32);
             }
         };
         // In action-id order, as Lattice::step would enumerate them.
