@@ -310,21 +310,96 @@ def bench_simulator(results: dict, quick: bool) -> None:
         results["simulator"][f"{size}px"] = {"rgb_fps": rgb, "rgb_and_ground_truth_fps": both}
 
 
+# ---------------------------------------------------------------- full decision, step, retrain
+
+
+def bench_decision(results: dict, quick: bool) -> None:
+    """One Adaptive-agent decision: refit the scikit-learn forest surrogate, score UCB over
+    every state, plan with 50 candidates (the surrogate is the baseline issue 10 replaces)."""
+    from eal.surrogate import ForestSurrogate
+
+    lattice = eal.Lattice(house_grid(80), 8, 4)
+    rng = np.random.default_rng(5)
+    states = lattice.reachable_states()
+    visited = np.zeros((80, 80), bool)
+    start = lattice.index((2, 2, 0, 1))
+    results["decision"] = {}
+    for n in (400, 2000, 4000):
+        picks = rng.choice(states, size=n, replace=False)
+        values = rng.poisson(1.0, size=n).astype(float)
+        sur = ForestSurrogate(lattice, seed=0)
+        repeat = 1 if quick else 3
+        fit = median_time(lambda s=sur, p=picks, v=values: s.fit(p, v), repeat)
+        ucb_t = median_time(sur.ucb, repeat)
+        ucb = sur.ucb()
+        plan_t = median_time(lambda u=ucb: eal.plan(lattice, u, visited, start, seed=0), repeat)
+        results["decision"][f"{n} samples"] = {
+            "sklearn_fit_s": fit, "sklearn_ucb_all_states_s": ucb_t, "eal_plan_s": plan_t,
+            "decision_s": fit + ucb_t + plan_t}
+
+
+def bench_step_and_retrain(results: dict, quick: bool) -> None:
+    """An environment step (render 640 px + detect with yolov5nu) and one retrain (yolov5nu,
+    20 annotated frames at 320 px, 5 epochs; 1 with --quick), on the CPU."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+    from eal.envs.suite import ADAPTATION_HOUSES, suite_class_names, suite_env
+
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["EAL_CACHE"] = tmp
+        names = suite_class_names()
+        for size in (640, 320):
+            det = Detector(DetectorConfig(image_size=size, pretrain_epochs=0,
+                                          retrain_epochs=1 if quick else 5, batch=8), names,
+                           Path(tmp) / f"d{size}")
+            det.pretrain(lambda root: root)
+            with suite_env(ADAPTATION_HOUSES[0], image_size=size) as env:
+                env.reset(seed=0)
+                legal = [a for a, _ in env.lattice.transitions(env.state)]
+
+                def step(env=env, det=det, legal=legal):
+                    obs = env.step(legal[0]).observation
+                    det.predict([obs.rgb])
+
+                results[f"step_{size}px"] = {"render_and_detect_s": median_time(step, 10)}
+                if size == 320:
+                    states = env.lattice.reachable_states()
+                    frames, truths = [], []
+                    for k in range(20):
+                        obs = env.teleport(int(states[(k * 97) % len(states)]))
+                        frames.append(obs.rgb)
+                        truths.append(env.ground_truth())
+                    data = write_yolo_dataset(Path(tmp) / "ds", frames, truths, names)
+                    t0 = time.perf_counter()
+                    det.retrain(data, "bench")
+                    results["retrain_320px_20_frames"] = {
+                        "epochs": det.config.retrain_epochs,
+                        "seconds": time.perf_counter() - t0}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--out", default=None, help="write the results as JSON here")
-    parser.add_argument("--only", choices=["planner", "discrepancy", "ccms", "simulator"],
-                        default=None)
+    parser.add_argument("--only", default=None,
+                        choices=["planner", "discrepancy", "ccms", "simulator", "decision",
+                                 "training"])
     args = parser.parse_args()
     results: dict = {"machine": f"{platform.processor() or platform.machine()}, "
                                 f"{__import__('os').cpu_count()} cores",
                      "eal": eal.__version__}
     for name, fn in [("planner", bench_planner), ("discrepancy", bench_discrepancy),
-                     ("ccms", bench_ccms), ("simulator", bench_simulator)]:
+                     ("ccms", bench_ccms), ("simulator", bench_simulator),
+                     ("decision", bench_decision), ("training", bench_step_and_retrain)]:
         if args.only in (None, name):
+            before = set(results)
             fn(results, args.quick)
-            print(json.dumps({name: results[name]}, indent=2), flush=True)
+            print(json.dumps({k: results[k] for k in results if k not in before}, indent=2),
+                  flush=True)
     if args.out:
         with open(args.out, "w") as fh:
             json.dump(results, fh, indent=2)
