@@ -60,3 +60,27 @@ def test_detector_backbone_fallback(tmp_path, monkeypatch):
     # Frozen: encoding never changes the detector.
     assert all(not p.requires_grad for p in enc.backbone.parameters())
     assert any(p.requires_grad for p in model.parameters())
+
+
+def test_torch_after_mujoco_does_not_crash(tmp_path):
+    """Regression: triton's LLVM next to Mesa's (MuJoCo on a CPU) killed the process."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("mujoco")
+    code = (
+        "import numpy as np\n"
+        "from eal.envs.house import HouseEnv\n"
+        "env = HouseEnv(0, image_size=64)\n"
+        "env.reset(seed=0)\n"
+        "import torch, torchvision\n"
+        "torch.use_deterministic_algorithms(True, warn_only=True)\n"
+        "from eal.features import BoxEncoder\n"
+        "enc = BoxEncoder(torch.nn.Conv2d(3, 4, 3, stride=16), 16, 'test', normalize=False)\n"
+        "print(enc.encode([env.teleport(env.state).rgb], [np.array([[0, 0, 32, 32.0]])])[0]"
+        ".shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "(1, 4)" in out.stdout

@@ -15,13 +15,13 @@ import hashlib
 import json
 import os
 import shutil
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from eal._compat import hide_triton_without_gpu
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.errors import EalError, InputError
@@ -40,8 +40,7 @@ def prepare_ultralytics() -> None:
 
     Sets ``YOLO_OFFLINE``, gives it a settings folder, places the TTF font its plotting
     checks for (matplotlib's DejaVu Sans, under the name it looks up) so that nothing reaches
-    the network, and, on machines without CUDA, hides triton: torch's deterministic mode
-    imports it, and its bundled LLVM crashes next to Mesa's software OpenGL (MuJoCo).
+    the network, and hides triton on machines without a GPU (see ``eal._compat``).
     """
     os.environ.setdefault("YOLO_OFFLINE", "1")
     os.environ.setdefault("YOLO_VERBOSE", "False")
@@ -54,11 +53,7 @@ def prepare_ultralytics() -> None:
     for name in ("Arial.ttf", "Arial.Unicode.ttf"):
         if not (fonts / name).exists() and source.exists():
             shutil.copyfile(source, fonts / name)
-    if "triton" not in sys.modules:
-        import torch
-
-        if not torch.cuda.is_available():
-            sys.modules["triton"] = None  # type: ignore[assignment]
+    hide_triton_without_gpu()
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from eal._compat import hide_triton_without_gpu
 from eal.errors import InputError
 
 __all__ = ["BoxEncoder", "make_encoder"]
@@ -34,6 +35,7 @@ class BoxEncoder:
     """
 
     def __init__(self, backbone: Any, stride: int, source: str, *, normalize: bool) -> None:
+        hide_triton_without_gpu()  # torchvision's ops may import it: see eal._compat
         import torch
 
         self.backbone = backbone.eval()

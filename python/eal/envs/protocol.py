@@ -15,7 +15,7 @@ import numpy as np
 from eal._eal import Lattice
 from eal.overlap import Camera
 
-__all__ = ["Environment", "GroundTruth", "Observation", "StepResult"]
+__all__ = ["Environment", "GroundTruth", "Observation", "StepResult", "random_reachable_state"]
 
 
 @dataclass(frozen=True)
@@ -71,3 +71,9 @@ class Environment(Protocol):
     def ground_truth(self) -> GroundTruth: ...
 
     def close(self) -> None: ...
+
+
+def random_reachable_state(lattice: Lattice, rng: np.random.Generator) -> int:
+    """A flat state drawn uniformly from the reachable ones (the backends' ``reset``)."""
+    states = lattice.reachable_states()
+    return int(states[int(rng.integers(len(states)))])

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from eal._eal import Lattice
-from eal.envs.protocol import GroundTruth, Observation, StepResult
+from eal.envs.protocol import GroundTruth, Observation, StepResult, random_reachable_state
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
 
@@ -169,8 +169,7 @@ class ThorEnv:
     def reset(self, seed: int | None = None) -> Observation:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        states = self._lattice.reachable_states()
-        return self.teleport(int(states[int(self._rng.integers(len(states)))]))
+        return self.teleport(random_reachable_state(self._lattice, self._rng))
 
     def step(self, action: int) -> StepResult:
         nxt = self._lattice.step(self._state, int(action))

@@ -14,10 +14,11 @@ import os
 
 import numpy as np
 
+from eal._compat import hide_triton_without_gpu
 from eal._eal import Lattice
 from eal.envs.house.generator import CLASS_NAMES, GRID, House, generate_house
 from eal.envs.house.mjcf import house_xml
-from eal.envs.protocol import GroundTruth, Observation, StepResult
+from eal.envs.protocol import GroundTruth, Observation, StepResult, random_reachable_state
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
 
@@ -43,6 +44,7 @@ def _default_gl() -> str:
 def _import_mujoco():
     if "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = _default_gl()
+    hide_triton_without_gpu()  # before any GL library loads: see eal._compat
     try:
         import mujoco
     except ImportError as err:  # pragma: no cover - depends on the install
@@ -136,8 +138,7 @@ class HouseEnv:
         """Teleports to a uniformly drawn reachable state (``seed`` makes it repeatable)."""
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        states = self._lattice.reachable_states()
-        return self.teleport(int(states[int(self._rng.integers(len(states)))]))
+        return self.teleport(random_reachable_state(self._lattice, self._rng))
 
     def step(self, action: int) -> StepResult:
         """Takes ``action`` (0..7); an illegal one leaves the state as it is."""
