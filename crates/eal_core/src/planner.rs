@@ -431,6 +431,10 @@ mod tests {
     use super::*;
     use crate::lattice::State;
 
+    fn at(l: &Lattice, i: usize, j: usize, yaw: usize, pitch: usize) -> usize {
+        l.index(State { i, j, yaw, pitch })
+    }
+
     fn corridor() -> Lattice {
         // One row of 6 cells, wall at column 3 missing: two disconnected parts when masked.
         Lattice::new(vec![true; 6], 1, 6, 4, 1).unwrap()
@@ -441,18 +445,8 @@ mod tests {
         let l = corridor();
         let ucb = vec![0.0; l.n_states()];
         let visited = vec![false; 6];
-        let start = l.index(State {
-            i: 0,
-            j: 0,
-            yaw: 1,
-            pitch: 0,
-        });
-        let dest = l.index(State {
-            i: 0,
-            j: 4,
-            yaw: 1,
-            pitch: 0,
-        });
+        let start = at(&l, 0, 0, 1, 0);
+        let dest = at(&l, 0, 4, 1, 0);
         let p = plan(&l, &ucb, &visited, start, Candidates::Given(vec![dest])).unwrap();
         assert_eq!(p.path.len(), 4);
         assert!(p.actions.iter().all(|&a| a == Action::MoveAhead.id()));
@@ -470,25 +464,10 @@ mod tests {
     fn prefers_high_ucb_and_ties_go_to_the_first_candidate() {
         let l = corridor();
         let mut ucb = vec![0.0; l.n_states()];
-        let far = l.index(State {
-            i: 0,
-            j: 5,
-            yaw: 1,
-            pitch: 0,
-        });
+        let far = at(&l, 0, 5, 1, 0);
         ucb[far] = 10.0;
-        let near = l.index(State {
-            i: 0,
-            j: 1,
-            yaw: 1,
-            pitch: 0,
-        });
-        let start = l.index(State {
-            i: 0,
-            j: 0,
-            yaw: 1,
-            pitch: 0,
-        });
+        let near = at(&l, 0, 1, 1, 0);
+        let start = at(&l, 0, 0, 1, 0);
         let p = plan(
             &l,
             &ucb,
@@ -516,18 +495,8 @@ mod tests {
     fn unreachable_candidates_and_start() {
         let l = Lattice::new(vec![true, false, true], 1, 3, 4, 1).unwrap();
         let ucb = vec![0.0; l.n_states()];
-        let start = l.index(State {
-            i: 0,
-            j: 0,
-            yaw: 0,
-            pitch: 0,
-        });
-        let across = l.index(State {
-            i: 0,
-            j: 2,
-            yaw: 0,
-            pitch: 0,
-        });
+        let start = at(&l, 0, 0, 0, 0);
+        let across = at(&l, 0, 2, 0, 0);
         let err = plan(
             &l,
             &ucb,
@@ -536,12 +505,7 @@ mod tests {
             Candidates::Given(vec![across, start]),
         );
         assert!(matches!(err, Err(EalError::Planning(_))));
-        let wall = l.index(State {
-            i: 0,
-            j: 1,
-            yaw: 0,
-            pitch: 0,
-        });
+        let wall = at(&l, 0, 1, 0, 0);
         assert!(matches!(
             plan(&l, &ucb, &[false; 3], wall, Candidates::All),
             Err(EalError::InvalidInput { .. })
@@ -552,12 +516,7 @@ mod tests {
     fn non_finite_ucb_is_rejected_only_on_reachable_states() {
         let l = Lattice::new(vec![true, false, true], 1, 3, 4, 1).unwrap();
         let mut ucb = vec![0.0; l.n_states()];
-        ucb[l.index(State {
-            i: 0,
-            j: 1,
-            yaw: 2,
-            pitch: 0,
-        })] = f64::NAN;
+        ucb[at(&l, 0, 1, 2, 0)] = f64::NAN;
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_ok());
         ucb[0] = f64::INFINITY;
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_err());

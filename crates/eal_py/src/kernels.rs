@@ -13,7 +13,7 @@ use crate::error::{input_error, run_detached};
 type ArrayPair<'py, A, B> = (Bound<'py, PyArray1<A>>, Bound<'py, PyArray1<B>>);
 
 fn rects(data: &[f64]) -> &[Rect] {
-    // SAFETY-free reinterpretation: chunk the flat (N, 4) data into fixed arrays.
+    // A view of the flat (N, 4) data as N rectangles, without copying.
     let (chunks, rest) = data.as_chunks::<4>();
     debug_assert!(rest.is_empty());
     chunks

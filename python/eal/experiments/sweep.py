@@ -77,26 +77,29 @@ def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
     return runs
 
 
-def is_finished(out: Path, config: RunConfig) -> bool:
+def _holds(out: Path, config: RunConfig) -> bool:
+    """Whether the run directory ``out`` was started with exactly ``config``."""
     try:
-        metrics = json.loads((out / "metrics.json").read_text())
         saved = json.loads((out / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
     saved.pop("suite", None)
-    return saved == json.loads(json.dumps(config.to_dict())) and \
-        len(metrics.get("rounds", [])) == config.rounds + 1
+    return saved == json.loads(json.dumps(config.to_dict()))
+
+
+def is_finished(out: Path, config: RunConfig) -> bool:
+    try:
+        metrics = json.loads((out / "metrics.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return _holds(out, config) and len(metrics.get("rounds", [])) == config.rounds + 1
 
 
 def _run_one(out: str, config: RunConfig) -> str:
     from eal.run import run
 
     path = Path(out)
-    started = (path / "config.json").exists() and any((path / "state").glob("round_*.json"))
-    if started:
-        saved = json.loads((path / "config.json").read_text())
-        saved.pop("suite", None)
-        started = saved == json.loads(json.dumps(config.to_dict()))
+    started = any((path / "state").glob("round_*.json")) and _holds(path, config)
     run(config, path, progress=lambda line: None, resume=started)
     return out
 
