@@ -314,8 +314,10 @@ def bench_simulator(results: dict, quick: bool) -> None:
 
 
 def bench_decision(results: dict, quick: bool) -> None:
-    """One Adaptive-agent decision: refit the scikit-learn forest surrogate, score UCB over
-    every state, plan with 50 candidates (the surrogate is the baseline issue 10 replaces)."""
+    """One Adaptive-agent decision on one core: refit the forest surrogate, score UCB over
+    every state, plan with 50 candidates; with scikit-learn's forest (the baseline) and with
+    eal's Rust forest, on the same samples. Then the two forests' held-out R^2 on recorded
+    discrepancy scores (benches/data, written by benches/record_scores.py)."""
     from eal.surrogate import ForestSurrogate
 
     lattice = eal.Lattice(house_grid(80), 8, 4)
@@ -327,15 +329,58 @@ def bench_decision(results: dict, quick: bool) -> None:
     for n in (400, 2000, 4000):
         picks = rng.choice(states, size=n, replace=False)
         values = rng.poisson(1.0, size=n).astype(float)
-        sur = ForestSurrogate(lattice, seed=0)
-        repeat = 1 if quick else 3
-        fit = median_time(lambda s=sur, p=picks, v=values: s.fit(p, v), repeat)
-        ucb_t = median_time(sur.ucb, repeat)
-        ucb = sur.ucb()
-        plan_t = median_time(lambda u=ucb: eal.plan(lattice, u, visited, start, seed=0), repeat)
-        results["decision"][f"{n} samples"] = {
-            "sklearn_fit_s": fit, "sklearn_ucb_all_states_s": ucb_t, "eal_plan_s": plan_t,
-            "decision_s": fit + ucb_t + plan_t}
+        row: dict = {}
+        for backend in ("sklearn", "rust"):
+            sur = ForestSurrogate(lattice, seed=0, backend=backend)
+            repeat = 1 if quick and backend == "sklearn" else 3 if quick else 5
+            fit = median_time(lambda s=sur, p=picks, v=values: s.fit(p, v), repeat)
+            ucb_t = median_time(sur.ucb, repeat)
+            ucb = sur.ucb()
+            plan_t = median_time(lambda u=ucb: eal.plan(lattice, u, visited, start, seed=0),
+                                 repeat)
+            row[backend] = {"fit_s": fit, "ucb_all_states_s": ucb_t, "plan_s": plan_t,
+                            "decision_s": fit + ucb_t + plan_t}
+        row["rust_speedup"] = row["sklearn"]["decision_s"] / row["rust"]["decision_s"]
+        results["decision"][f"{n} samples"] = row
+    results["surrogate_quality"] = surrogate_quality()
+
+
+def surrogate_quality(path: str = "benches/data/discrepancy-h1000.npz",
+                      splits: int = 5) -> dict:
+    """Held-out R^2 of both forests on recorded scores: ``splits`` random 80/20 splits; the
+    mean and standard deviation over splits, per score vector in the file."""
+    from pathlib import Path
+
+    from sklearn.metrics import r2_score
+
+    from eal.surrogate import ForestSurrogate
+
+    if not Path(path).exists():
+        return {"skipped": f"{path} not found (python benches/record_scores.py writes it)"}
+    data = np.load(path)
+    lattice = eal.Lattice(data["reachable"], int(data["shape"][2]), int(data["shape"][3]))
+    # One sample per state (a walk revisits states, and a held-out revisit is no test).
+    _, first = np.unique(data["states"], return_index=True)
+    states = data["states"][np.sort(first)]
+    out: dict = {"samples": len(states)}
+    for key in sorted(k for k in data.files if k.startswith("scores")):
+        scores = data[key][np.sort(first)]
+        r2: dict[str, list[float]] = {"sklearn": [], "rust": []}
+        for split in range(splits):
+            order = np.random.default_rng(split).permutation(len(states))
+            cut = int(0.8 * len(states))
+            train, test = order[:cut], order[cut:]
+            for backend in r2:
+                sur = ForestSurrogate(lattice, seed=split, backend=backend)
+                sur.fit(states[train], scores[train])
+                mu, _ = sur.mean_std()
+                at = {int(s): k for k, s in enumerate(lattice.reachable_states())}
+                pred = mu[[at[int(s)] for s in states[test]]]
+                r2[backend].append(float(r2_score(scores[test], pred)))
+        out[key] = {b: {"r2_mean": float(np.mean(v)), "r2_std": float(np.std(v))}
+                    for b, v in r2.items()}
+        out[key]["nonzero_fraction"] = float(np.mean(scores > 0))
+    return out
 
 
 def bench_step_and_retrain(results: dict, quick: bool) -> None:

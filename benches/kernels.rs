@@ -8,6 +8,7 @@ use std::hint::black_box;
 use criterion::{criterion_group, criterion_main, Criterion};
 use eal_core::ccms::{ccms, Objects};
 use eal_core::discrepancy::{batch, Buffer, Ignore, Rect};
+use eal_core::forest::{Forest, ForestParams, GridFeature};
 use eal_core::kmedoids::kmedoids;
 use eal_core::lattice::Lattice;
 use eal_core::planner::{plan, Candidates};
@@ -157,5 +158,75 @@ fn bench_ccms(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_plan, bench_discrepancy, bench_ccms);
+/// The Adaptive agent's surrogate at 4,000 visited states of the 80 x 80 x 8 x 4 lattice:
+/// refit (100 trees, one thread) and mean/std over every state.
+fn bench_forest(c: &mut Criterion) {
+    let (h, w, n_yaw, n_pitch) = (80usize, 80usize, 8usize, 4usize);
+    let rows: Vec<f64> = (0..h).map(|i| i as f64 / (h - 1) as f64).collect();
+    let cols: Vec<f64> = (0..w).map(|j| j as f64 / (w - 1) as f64).collect();
+    let angle = |k: usize| 2.0 * std::f64::consts::PI * k as f64 / n_yaw as f64;
+    let sin: Vec<f64> = (0..n_yaw).map(|k| angle(k).sin()).collect();
+    let cos: Vec<f64> = (0..n_yaw).map(|k| angle(k).cos()).collect();
+    let pitch: Vec<f64> = (0..n_pitch)
+        .map(|p| p as f64 / (n_pitch - 1) as f64)
+        .collect();
+    let mut rng = SplitMix64::new(Some(5));
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    for _ in 0..4000 {
+        let (i, j, k, p) = (
+            rng.below(h),
+            rng.below(w),
+            rng.below(n_yaw),
+            rng.below(n_pitch),
+        );
+        x.extend([rows[i], cols[j], sin[k], cos[k], pitch[p]]);
+        // Poisson-like counts: a few objects disagree here and there.
+        y.push((rng.below(1000) as f64 / 1000.0).powi(3) * 4.0);
+    }
+    let params = ForestParams {
+        seed: Some(0),
+        ..ForestParams::default()
+    };
+    c.bench_function("forest/fit 4000 x 5, 100 trees", |b| {
+        b.iter(|| Forest::fit(black_box(&x), 5, black_box(&y), &params).unwrap())
+    });
+    let forest = Forest::fit(&x, 5, &y, &params).unwrap();
+    let features = [
+        GridFeature {
+            axis: 0,
+            values: &rows,
+        },
+        GridFeature {
+            axis: 1,
+            values: &cols,
+        },
+        GridFeature {
+            axis: 2,
+            values: &sin,
+        },
+        GridFeature {
+            axis: 2,
+            values: &cos,
+        },
+        GridFeature {
+            axis: 3,
+            values: &pitch,
+        },
+    ];
+    c.bench_function("forest/predict_grid 80x80x8x4", |b| {
+        b.iter(|| {
+            forest
+                .predict_grid(black_box(&[h, w, n_yaw, n_pitch]), &features)
+                .unwrap()
+        })
+    });
+}
+
+criterion_group!(
+    benches,
+    bench_plan,
+    bench_discrepancy,
+    bench_ccms,
+    bench_forest
+);
 criterion_main!(benches);

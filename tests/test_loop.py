@@ -103,6 +103,7 @@ BAD_CONFIGS = [
     ({"annotations": 500, "steps": 10}, "must not exceed steps"),
     ({"score": "magic"}, "score must be one of"),
     ({"agent": "teleport"}, "agent must be one of"),
+    ({"surrogate": "xgboost"}, "surrogate must be one of"),
     ({"detector": {"image_size": 100}}, "multiple of 32"),
     ({"detector": {"lr": 0.1}}, "unknown key"),
     ({"detector": 3}, "must be a table"),
@@ -123,8 +124,9 @@ def test_presets_and_toml(tmp_path):
     assert PRESETS["paper"].annotations == 20 and PRESETS["paper"].detector.image_size == 640
     path = tmp_path / "run.toml"
     path.write_text('rounds = 2\n[detector]\nretrain_epochs = 3\n')
-    cfg = load_config("quick", path, {"seed": 4})
+    cfg = load_config("quick", path, {"seed": 4, "surrogate": "rust"})
     assert cfg.rounds == 2 and cfg.detector.retrain_epochs == 3 and cfg.seed == 4
+    assert cfg.surrogate == "rust" and PRESETS["quick"].surrogate == "sklearn"
     with pytest.raises(eal.InputError, match="unknown preset"):
         load_config("huge")
     with pytest.raises(eal.InputError, match="cannot parse"):

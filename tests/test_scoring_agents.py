@@ -48,17 +48,18 @@ def test_count_entropy_random_oracle_discrepancy():
         score("oracle", ctx)
 
 
-def test_surrogate_ucb_is_high_where_values_are():
+@pytest.mark.parametrize("backend", ["sklearn", "rust"])
+def test_surrogate_ucb_is_high_where_values_are(backend):
     lattice = eal.Lattice(np.ones((6, 6), bool), 8, 2)
     states = lattice.reachable_states()[::3]
     coords = lattice.states_of(states)
     values = (coords[:, 1] >= 3).astype(float)  # high on the right half
-    sur = ForestSurrogate(lattice, seed=0, n_estimators=30)
+    sur = ForestSurrogate(lattice, seed=0, n_estimators=30, backend=backend)
     sur.fit(states, values)
     ucb = sur.ucb()
     assert ucb.shape == lattice.shape
     assert ucb[:, 4:].mean() > ucb[:, :2].mean()
-    again = ForestSurrogate(lattice, seed=0, n_estimators=30)
+    again = ForestSurrogate(lattice, seed=0, n_estimators=30, backend=backend)
     again.fit(states, values)
     np.testing.assert_array_equal(ucb, again.ucb())
     with pytest.raises(eal.InputError):

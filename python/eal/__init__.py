@@ -2,13 +2,14 @@
 
 A robot adapts its object detector to a new environment under two budgets at once:
 navigation steps and annotations. The hot kernels (the path-aware planner on the state
-lattice, Prediction Discrepancy, CCMS, k-medoids) are Rust, re-exported here from the private
+lattice, Prediction Discrepancy, CCMS, k-medoids, the surrogate's random forest) are Rust, re-exported here from the private
 extension ``eal._eal``; the orchestration (overlap regions, selection, features) is Python.
 """
 
 from __future__ import annotations
 
 from eal._eal import (
+    Forest,
     Lattice,
     Plan,
     ccms,
@@ -24,6 +25,7 @@ from eal.errors import EalError, InputError, PlanningError
 __all__ = [
     "Action",
     "EalError",
+    "Forest",
     "InputError",
     "Lattice",
     "Plan",

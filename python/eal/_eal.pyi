@@ -10,6 +10,62 @@ __version__: str
 
 StateLike = int | tuple[int, int, int, int] | Sequence[int]
 
+class Forest:
+    """A fitted histogram random-forest regressor (the Rust surrogate of the Adaptive agent).
+
+    Hyper-parameters mean what scikit-learn's ``RandomForestRegressor`` means by them, with its
+    defaults: fully grown trees on squared error, every feature tried at every split,
+    ``min_samples_split=2``, ``min_samples_leaf=1``, a bootstrap of ``n`` draws per tree.
+    Thresholds are searched over at most ``max_bins`` bins per feature; a feature with at most
+    ``max_bins`` distinct training values (every lattice feature) is searched exactly, with
+    thresholds halfway between consecutive values. Each tree draws from its own stream of the
+    seed, so the same seed gives the same forest on any number of threads.
+    """
+
+    @staticmethod
+    def fit(
+        x: npt.ArrayLike,
+        y: npt.ArrayLike,
+        *,
+        n_trees: int | None = None,
+        max_features: int | None = None,
+        min_samples_split: int | None = None,
+        min_samples_leaf: int | None = None,
+        max_depth: int | None = None,
+        bootstrap: bool = True,
+        max_bins: int | None = None,
+        seed: int | None = None,
+        threads: int | None = None,
+    ) -> Forest:
+        """Fits on float64 ``x`` ``(N, D)`` and ``y`` ``(N,)``, both finite.
+
+        ``None`` takes the default: 100 trees, all features, 2, 1, unlimited depth, 256 bins,
+        a drawn seed, 1 thread (0: all cores). Bad values raise :class:`eal.InputError`."""
+    @property
+    def n_trees(self) -> int: ...
+    @property
+    def n_features(self) -> int: ...
+    @property
+    def n_leaves(self) -> int:
+        """Leaves of all trees together."""
+    @property
+    def depth(self) -> int:
+        """The deepest leaf of any tree (a lone root: 0)."""
+    def predict(self, x: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """float64 ``(M,)`` mean and population standard deviation across trees of each row of
+        ``x`` ``(M, D)``."""
+    def predict_trees(self, x: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """float64 ``(n_trees, M)``: every tree's prediction of every row."""
+    def predict_grid(
+        self, shape: Sequence[int], axes: Sequence[int], values: Sequence[npt.ArrayLike]
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Mean and standard deviation, float64 arrays of ``shape``, at every point of a product
+        grid whose feature ``f`` at coordinates ``c`` is ``values[f][c[axes[f]]]``.
+
+        Equal to :meth:`predict` on the grid's rows, without visiting points one by one: the
+        largest axes whose features are monotone (rows, columns) keep rectangles, the others
+        (yaw, pitch) go as bit masks, and each leaf adds its value to its boxes."""
+
 class Lattice:
     """The state lattice of a house: grid row ``i``, column ``j``, ``yaw``, ``pitch``.
 

@@ -21,7 +21,7 @@ def _run(args: argparse.Namespace) -> int:
               f"{metrics[-1]['map50']:.4f}")
         return 0
     overrides = {"score": args.score, "agent": args.agent, "house": args.house,
-                 "seed": args.seed}
+                 "seed": args.seed, "surrogate": args.surrogate}
     config = load_config(args.preset, args.config, overrides)
     if args.model is not None:
         from dataclasses import replace
@@ -64,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--score", default=None,
                    help="discrepancy, count, entropy, random or oracle")
     p.add_argument("--agent", default=None, help="adaptive, frontier, sweep or random")
+    p.add_argument("--surrogate", default=None,
+                   help="the Adaptive agent's forest: sklearn (default) or rust")
     p.add_argument("--model", default=None, help="a yaml name (yolov5nu.yaml, ...) or a .pt")
     p.add_argument("--house", type=int, default=None, help="adaptation house seed")
     p.add_argument("--seed", type=int, default=None)

@@ -11,6 +11,7 @@ from eal.agents import AGENTS
 from eal.detector import DetectorConfig
 from eal.errors import InputError
 from eal.scoring import SCORES
+from eal.surrogate import SURROGATES
 
 __all__ = ["PRESETS", "RunConfig", "apply_settings", "load_config", "read_settings"]
 
@@ -30,6 +31,8 @@ class RunConfig:
         candidates: destinations the Adaptive agent compares (paper: 50).
         kappa: UCB exploration weight (paper: 3).
         forest_trees: trees of the surrogate forest (scikit-learn's default: 100).
+        surrogate: the forest's backend, ``sklearn`` (the default) or ``rust``
+            (:class:`eal.Forest`, faster; see docs/benchmarks.md).
         resnet_weights: a local ResNet state dict for the CCMS features, or None for the frozen
             initial detector's backbone.
         detector: the detector's configuration.
@@ -47,6 +50,7 @@ class RunConfig:
     candidates: int = 50
     kappa: float = 3.0
     forest_trees: int = 100
+    surrogate: str = "sklearn"
     resnet_weights: str | None = None
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
@@ -62,6 +66,9 @@ class RunConfig:
                              f"({self.steps}) (A < T)")
         if self.score not in SCORES:
             raise InputError(f"config: score must be one of {sorted(SCORES)}, got {self.score!r}")
+        if self.surrogate not in SURROGATES:
+            raise InputError(f"config: surrogate must be one of {list(SURROGATES)}, got "
+                             f"{self.surrogate!r}")
         if self.agent not in AGENTS:
             raise InputError(f"config: agent must be one of {sorted(AGENTS)}, got {self.agent!r}")
         if not isinstance(self.kappa, int | float) or self.kappa < 0:

@@ -18,7 +18,7 @@ from eal._eal import Lattice, discrepancy_batch
 from eal.detections import Detections, flatten
 from eal.overlap import Camera, action_regions
 
-__all__ = ["FrameDiscrepancy", "frame_discrepancy", "neighbour_pairs"]
+__all__ = ["FrameDiscrepancy", "frame_discrepancy", "neighbour_pairs", "pairs_discrepancy"]
 
 
 def neighbour_pairs(lattice: Lattice, states: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -86,9 +86,21 @@ def frame_discrepancy(
     pairs, actions = pairs[keep], actions[keep]
     regions_a = np.array([table[int(a)][0] for a in actions], np.float64).reshape(-1, 4)
     regions_b = np.array([table[int(a)][1] for a in actions], np.float64).reshape(-1, 4)
+    return pairs_discrepancy(pairs, regions_a, regions_b, predictions, camera,
+                             min_size=min_size, border=border)
+
+
+def pairs_discrepancy(pairs: np.ndarray, regions_a: np.ndarray, regions_b: np.ndarray,
+                      predictions: Sequence[Detections], camera: Camera, *,
+                      min_size: float = 24.0, border: float = 16.0) -> FrameDiscrepancy:
+    """Per-frame Prediction Discrepancy over given overlapping pairs: int64 ``(P, 2)`` frame
+    indices with their float64 ``(P, 4)`` overlap regions in each frame (the real-robot path
+    pairs consecutive frames and finds the regions by homography)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     boxes, classes, _, offsets = flatten(predictions)
     values, frames = discrepancy_batch(
-        boxes, classes, offsets, pairs, regions_a, regions_b, min_size=min_size, border=border,
+        boxes, classes, offsets, pairs, np.asarray(regions_a, np.float64).reshape(-1, 4),
+        np.asarray(regions_b, np.float64).reshape(-1, 4), min_size=min_size, border=border,
         frame_size=(float(camera.width), float(camera.height)),
     )
     return FrameDiscrepancy(frames=frames, pairs=pairs, values=values)

@@ -27,24 +27,27 @@ from eal.scoring import ScoringContext, score
 from eal.selection import FrameObjects, select, stage_one
 from eal.store import atomic_write_bytes, read_json, write_csv, write_json
 
-__all__ = ["CollectionBuffer", "RoundLoop"]
+__all__ = ["ActiveLearningRounds", "CollectionBuffer", "RoundLoop"]
 
 
 @dataclass
 class CollectionBuffer:
-    """Frames (uint8 RGB), their flat states and current predictions; ``index`` maps a state
-    to its frame id. Frame ids are stable: a frame keeps its id in both buffers."""
+    """Frames (uint8 RGB), their flat states and current predictions; ``index`` maps a frame's
+    key (by default its state: in a simulator, frames seen from one state are one view) to
+    its frame id. Frame ids are stable: a frame keeps its id in both buffers."""
 
     frames: list[np.ndarray] = field(default_factory=list)
     states: list[int] = field(default_factory=list)
     predictions: list[Detections] = field(default_factory=list)
-    index: dict[int, int] = field(default_factory=dict)
+    index: dict[object, int] = field(default_factory=dict)
 
-    def add(self, rgb: np.ndarray, state: int, prediction: Detections) -> int:
-        frame = self.index.get(state)
+    def add(self, rgb: np.ndarray, state: int, prediction: Detections,
+            key: object = None) -> int:
+        key = state if key is None else key
+        frame = self.index.get(key)
         if frame is None:
             frame = len(self.frames)
-            self.index[state] = frame
+            self.index[key] = frame
             self.frames.append(rgb)
             self.states.append(state)
             self.predictions.append(prediction)
@@ -56,26 +59,28 @@ class CollectionBuffer:
         return len(self.frames)
 
 
-class RoundLoop:
-    """One run of Algorithm 1.
+class ActiveLearningRounds:
+    """What every version of Algorithm 1 shares: R rounds of collection, two-stage selection
+    of A frames, the oracle's answers (saved before use), retraining from the initial
+    weights, prediction refresh, evaluation, records and per-round checkpoints.
+
+    Subclasses say how frames are collected, scored and restored: :class:`RoundLoop` walks a
+    simulator's lattice, :class:`eal.robot.ReplayLoop` picks recorded trajectories.
 
     Args:
         config: the run's configuration.
-        env: the adaptation house's environment.
         detector: a detector with its initial weights loaded (``detector.pretrain``).
         eval_frames, eval_truths: the held-out set.
         out: the run directory.
-        oracle: labels frames by id (default: the environment's ground truth at the frame's
-            state).
+        oracle: labels frames by id (default: :meth:`_ground_truth`).
         progress: called with a line of text at each phase.
     """
 
-    def __init__(self, config: RunConfig, env: Environment, detector: Detector,
-                 eval_frames: np.ndarray, eval_truths: list[GroundTruth], out: Path, *,
+    def __init__(self, config: RunConfig, detector: Detector, eval_frames: np.ndarray,
+                 eval_truths: list[GroundTruth], out: Path, *,
                  oracle: Callable[[list[int]], list[GroundTruth]] | None = None,
                  progress: Callable[[str], None] = print) -> None:
         self.config = config
-        self.env = env
         self.detector = detector
         self.eval_frames = eval_frames
         self.eval_truths = eval_truths
@@ -85,23 +90,49 @@ class RoundLoop:
         self.buffer = CollectionBuffer()
         self.annotated: dict[int, GroundTruth] = {}
         self.truth_cache: dict[int, GroundTruth] = {}
-        self.oracle = oracle or self._simulator_oracle
-        self.visited = np.zeros((env.lattice.height, env.lattice.width), bool)
-        self.trajectory: list[int] = []
+        self.oracle = oracle or self._ground_truth
         self.metrics: list[dict] = []
         self.class_ap = np.zeros(len(detector.class_names))
-        # The paper's thresholds are for 640 px frames: scale them with the frame.
-        scale = env.camera.width / 640
-        self._discrepancy_kwargs = {"min_size": 24.0 * scale, "border": 16.0 * scale}
         self.encoder = make_encoder(config.resnet_weights, detector.detection_model,
                                     config.detector.model)
-        ctx = AgentContext(lattice=env.lattice, camera=env.camera, visited=self.visited,
-                           buffer_states=self._unannotated_states, feedback=self._feedback,
-                           rng=np.random.default_rng([config.seed, 0xA6E]))
-        agent_cls = AGENTS[config.agent]
-        kwargs = ({"candidates": config.candidates, "kappa": config.kappa,
-                   "n_estimators": config.forest_trees} if config.agent == "adaptive" else {})
-        self.agent = agent_cls(ctx, **kwargs)
+
+    # ------------------------------------------------------------------ what subclasses say
+
+    def _begin(self) -> None:
+        """Before round 1 of a fresh run."""
+
+    def _collect(self, round_index: int) -> None:
+        """Adds round ``round_index``'s frames and their predictions to the buffer."""
+        raise NotImplementedError
+
+    def _scoring_context(self) -> ScoringContext:
+        """What the scores see of the whole buffer (``truths`` is filled in by the base)."""
+        raise NotImplementedError
+
+    def _ground_truth(self, frames: list[int]) -> list[GroundTruth]:
+        """The labels of buffer frames (the default oracle, and the Oracle score's input)."""
+        raise NotImplementedError
+
+    def _after_retrain(self) -> None:
+        """After the buffer's predictions are refreshed."""
+
+    def _frame_record(self, frame: int) -> dict:
+        """How a selection manifest names a frame besides its id."""
+        return {"state": self.buffer.states[frame]}
+
+    def _steps_done(self, round_index: int) -> int:
+        raise NotImplementedError
+
+    def _checkpoint_extra(self) -> dict:
+        """What a resumed run needs besides the shared state."""
+        return {}
+
+    def _restore_buffer(self, state: dict) -> None:
+        """Re-creates the buffer's frames from their saved references."""
+        raise NotImplementedError
+
+    def _restore_extra(self, state: dict) -> None:
+        """Restores what :meth:`_checkpoint_extra` saved (the rng is restored after)."""
 
     # ------------------------------------------------------------------ helpers
 
@@ -115,33 +146,22 @@ class RoundLoop:
         """Ground truth of buffer frames, for the Oracle score only (never for agents)."""
         missing = [f for f in frames if f not in self.truth_cache]
         if missing:
-            for f, t in zip(missing, self._simulator_oracle(missing), strict=True):
+            for f, t in zip(missing, self._ground_truth(missing), strict=True):
                 self.truth_cache[f] = t
         return [self.truth_cache[f] for f in frames]
 
     def _scores(self, frames: list[int]) -> np.ndarray:
         """The configured score of the given buffer frames (discrepancy sees the whole
         buffer, since neighbours may be annotated frames)."""
-        every = list(range(len(self.buffer)))
-        ctx = ScoringContext(
-            lattice=self.env.lattice, camera=self.env.camera, states=self.buffer.states,
-            predictions=self.buffer.predictions, rng=self.rng,
-            truths=self._truths(every) if self.config.score == "oracle" else None,
-            class_ap=self.class_ap, discrepancy_kwargs=self._discrepancy_kwargs)
+        ctx = self._scoring_context()
+        if self.config.score == "oracle":
+            ctx.truths = self._truths(list(range(len(self.buffer))))
+        ctx.class_ap = self.class_ap
         values = score(self.config.score, ctx)
         return values[np.asarray(frames, np.int64)] if frames else np.zeros(0)
 
     def _feedback(self) -> np.ndarray:
         return self._scores(self._unannotated())
-
-    def _simulator_oracle(self, frames: list[int]) -> list[GroundTruth]:
-        here = self.env.state
-        out = []
-        for f in frames:
-            self.env.teleport(self.buffer.states[f])
-            out.append(self.env.ground_truth())
-        self.env.teleport(here)
-        return out
 
     def _objects(self, frames: list[int]) -> dict[int, FrameObjects]:
         preds = [self.buffer.predictions[f] for f in frames]
@@ -163,24 +183,23 @@ class RoundLoop:
         cfg = self.config
         restored = self._restore() if resume else None
         if restored is None:
-            obs = self.env.reset(seed=cfg.seed)
+            self._begin()
             t0 = time.perf_counter()
             map50, ap50 = self._evaluate()
             self._record(0, map50, ap50, [], float("nan"),
                          {"evaluate": time.perf_counter() - t0})
             self.progress(f"round 0: mAP50 {map50:.4f} (initial model)")
             self._save_weights(0)
-            self._checkpoint(0, obs.state)
+            self._checkpoint(0)
             first = 1
         else:
-            last, obs = restored
-            self.progress(f"resuming after round {last}")
+            self.progress(f"resuming after round {restored}")
             self._write_records()
-            first = last + 1
+            first = restored + 1
         for r in range(first, cfg.rounds + 1):
             times: dict[str, float] = {}
             t = time.perf_counter()
-            obs = self._collect(obs, r)
+            self._collect(r)
             times["collect"] = time.perf_counter() - t
 
             t = time.perf_counter()
@@ -211,7 +230,7 @@ class RoundLoop:
 
             t = time.perf_counter()
             self.buffer.predictions = self.detector.predict(self.buffer.frames)
-            self.agent.on_retrain()
+            self._after_retrain()
             times["refresh"] = time.perf_counter() - t
 
             t = time.perf_counter()
@@ -219,7 +238,7 @@ class RoundLoop:
             times["evaluate"] = time.perf_counter() - t
             self._record(r, map50, ap50, labels, f1, times)
             self._save_weights(r)
-            self._checkpoint(r, obs.state)
+            self._checkpoint(r)
             self.progress(f"round {r}: mAP50 {map50:.4f}, {len(chosen)} frames annotated, "
                           f"F1 on them {f1:.3f}")
         return self.metrics
@@ -241,15 +260,15 @@ class RoundLoop:
         if missing:
             for f, gt in zip(missing, self.oracle(missing), strict=True):
                 write_json(folder / f"frame_{f:06d}.json",
-                           {"frame": f, "state": self.buffer.states[f], "boxes": gt.boxes,
+                           {"frame": f, **self._frame_record(f), "boxes": gt.boxes,
                             "classes": gt.classes})
                 answers[f] = gt
         return [answers[f] for f in frames]
 
-    def _checkpoint(self, r: int, state: int) -> None:
-        """Everything a resumed run needs, at the end of round ``r``: the buffer's states (the
-        frames' references: they are re-rendered from them) and predictions, the annotated
-        frames, the generators' states, the agent's state (weights: ``_save_weights``)."""
+    def _checkpoint(self, r: int) -> None:
+        """Everything a resumed run needs, at the end of round ``r``: the buffer's states and
+        predictions (frames are re-created from their references), the annotated frames, the
+        generator's state and the subclass's own state (weights: ``_save_weights``)."""
         import io
 
         boxes, classes, scores, offsets = flatten(self.buffer.predictions)
@@ -263,11 +282,9 @@ class RoundLoop:
                             if probs else np.zeros((0, n_classes), np.float32))
         atomic_write_bytes(self.out / "state" / f"predictions_{r:02d}.npz", buf.getvalue())
         write_json(self.out / "state" / f"round_{r:02d}.json", {
-            "round": r, "env_state": state, "trajectory": self.trajectory,
-            "buffer_states": self.buffer.states, "annotated": sorted(self.annotated),
-            "visited": np.flatnonzero(self.visited).tolist(),
-            "rng": self.rng.bit_generator.state, "agent": self.agent.state_dict(),
-            "class_ap": self.class_ap, "metrics": self.metrics,
+            "round": r, "buffer_states": self.buffer.states, "annotated": sorted(self.annotated),
+            "rng": self.rng.bit_generator.state, "class_ap": self.class_ap,
+            "metrics": self.metrics, **self._checkpoint_extra(),
         })
 
     def _load_predictions(self, r: int) -> list[Detections] | None:
@@ -282,49 +299,29 @@ class RoundLoop:
                                data["probs"][a:b])
                     for a, b in itertools.pairwise(offsets)]
 
-    def _restore(self):
+    def _restore(self) -> int | None:
+        """The last finished round, with the loop's state as it was then (None: no round)."""
         saved = sorted((self.out / "state").glob("round_*.json"))
         if not saved:
             return None
         state = read_json(saved[-1])
         r = int(state["round"])
-        weights = self.out / "weights" / f"round_{r:02d}.pt"
         if r > 0:
-            self.detector.load(weights)
-        for s in state["buffer_states"]:
-            obs = self.env.teleport(int(s))
-            self.buffer.add(obs.rgb, obs.state, Detections.empty())
+            self.detector.load(self.out / "weights" / f"round_{r:02d}.pt")
+        self._restore_buffer(state)
         saved_predictions = self._load_predictions(r)
         if saved_predictions is not None:
             self.buffer.predictions = saved_predictions
         elif len(self.buffer):
             self.buffer.predictions = self.detector.predict(self.buffer.frames)
-        self.trajectory = [int(s) for s in state["trajectory"]]
-        self.visited.flat[np.asarray(state["visited"], np.int64)] = True
         self.annotated = dict(zip(state["annotated"],
                                   self._answers([int(f) for f in state["annotated"]]),
                                   strict=True))
         self.class_ap = np.asarray(state["class_ap"], np.float64)
         self.metrics = state["metrics"]
-        self.agent.load_state_dict(state["agent"])
-        self.agent.on_retrain()  # may draw from self.rng (the random score): restore it after
+        self._restore_extra(state)  # may draw from self.rng (the random score): restore it after
         self.rng.bit_generator.state = state["rng"]
-        return r, self.env.teleport(int(state["env_state"]))
-
-    def _collect(self, obs, round_index: int):
-        from tqdm.auto import tqdm
-
-        lattice = self.env.lattice
-        for _ in tqdm(range(self.config.steps), desc=f"round {round_index} collect",
-                      leave=False, mininterval=1.0):
-            action = self.agent.next_action(obs.state)
-            obs = self.env.step(action).observation
-            i, j, _, _ = lattice.state(obs.state)
-            self.visited[i, j] = True
-            self.trajectory.append(obs.state)
-            pred = self.detector.predict([obs.rgb])[0]
-            self.buffer.add(obs.rgb, obs.state, pred)
-        return obs
+        return r
 
     # ------------------------------------------------------------------ records
 
@@ -333,7 +330,7 @@ class RoundLoop:
         all_classes = np.concatenate([g.classes for g in self.annotated.values()]) \
             if self.annotated else np.zeros(0, np.int64)
         row = {
-            "round": r, "map50": map50, "steps": r * self.config.steps,
+            "round": r, "map50": map50, "steps": self._steps_done(r),
             "buffer_frames": len(self.buffer), "annotated_frames": len(self.annotated),
             "object_annotations": sum(len(g) for g in labels),
             "object_annotations_total": len(all_classes),
@@ -348,14 +345,12 @@ class RoundLoop:
                                                "rounds": self.metrics})
         write_csv(self.out / "metrics.csv", [{k: v for k, v in m.items() if k != "ap50"}
                                              for m in self.metrics])
-        write_json(self.out / "trajectory.json", {"states": self.trajectory})
 
     def _write_selection(self, r, selection, chosen, labels, scores, candidates) -> None:
-        lattice = self.env.lattice
         write_json(self.out / "selections" / f"round_{r:02d}.json", {
             "round": r,
-            "selected": [{"frame": f, "state": list(lattice.state(self.buffer.states[f])),
-                          "objects": len(g)} for f, g in zip(chosen, labels, strict=True)],
+            "selected": [{"frame": f, **self._frame_record(f), "objects": len(g)}
+                         for f, g in zip(chosen, labels, strict=True)],
             "pool": [{"frame": int(f), "score": float(s), "cluster": int(c)}
                      for f, s, c in zip(selection.pool, selection.pool_scores,
                                         selection.clusters, strict=True)],
@@ -374,3 +369,101 @@ class RoundLoop:
         if self.detector.weights is not None:
             dest = self.out / "weights" / f"round_{r:02d}.pt"
             atomic_write_bytes(dest, Path(self.detector.weights).read_bytes())
+
+
+class RoundLoop(ActiveLearningRounds):
+    """Algorithm 1 in a simulator: an agent walks the house's lattice for T steps a round.
+
+    Args:
+        config: the run's configuration.
+        env: the adaptation house's environment.
+        detector, eval_frames, eval_truths, out, oracle, progress: as
+            :class:`ActiveLearningRounds` takes them (the default oracle is the environment's
+            ground truth at the frame's state).
+    """
+
+    def __init__(self, config: RunConfig, env: Environment, detector: Detector,
+                 eval_frames: np.ndarray, eval_truths: list[GroundTruth], out: Path, *,
+                 oracle: Callable[[list[int]], list[GroundTruth]] | None = None,
+                 progress: Callable[[str], None] = print) -> None:
+        super().__init__(config, detector, eval_frames, eval_truths, out, oracle=oracle,
+                         progress=progress)
+        self.env = env
+        self.visited = np.zeros((env.lattice.height, env.lattice.width), bool)
+        self.trajectory: list[int] = []
+        self._state = 0
+        # The paper's thresholds are for 640 px frames: scale them with the frame.
+        scale = env.camera.width / 640
+        self._discrepancy_kwargs = {"min_size": 24.0 * scale, "border": 16.0 * scale}
+        ctx = AgentContext(lattice=env.lattice, camera=env.camera, visited=self.visited,
+                           buffer_states=self._unannotated_states, feedback=self._feedback,
+                           rng=np.random.default_rng([config.seed, 0xA6E]))
+        agent_cls = AGENTS[config.agent]
+        kwargs = ({"candidates": config.candidates, "kappa": config.kappa,
+                   "n_estimators": config.forest_trees, "surrogate": config.surrogate}
+                  if config.agent == "adaptive" else {})
+        self.agent = agent_cls(ctx, **kwargs)
+
+    def _begin(self) -> None:
+        self._state = self.env.reset(seed=self.config.seed).state
+
+    def _scoring_context(self) -> ScoringContext:
+        return ScoringContext(lattice=self.env.lattice, camera=self.env.camera,
+                              states=self.buffer.states, predictions=self.buffer.predictions,
+                              rng=self.rng, discrepancy_kwargs=self._discrepancy_kwargs)
+
+    def _ground_truth(self, frames: list[int]) -> list[GroundTruth]:
+        here = self.env.state  # the Oracle score asks mid-walk too
+        out = []
+        for f in frames:
+            self.env.teleport(self.buffer.states[f])
+            out.append(self.env.ground_truth())
+        self.env.teleport(here)
+        return out
+
+    def _frame_record(self, frame: int) -> dict:
+        return {"state": list(self.env.lattice.state(self.buffer.states[frame]))}
+
+    def _steps_done(self, round_index: int) -> int:
+        return round_index * self.config.steps
+
+    def _after_retrain(self) -> None:
+        self.agent.on_retrain()
+
+    def _collect(self, round_index: int) -> None:
+        from tqdm.auto import tqdm
+
+        lattice = self.env.lattice
+        state = self._state
+        for _ in tqdm(range(self.config.steps), desc=f"round {round_index} collect",
+                      leave=False, mininterval=1.0):
+            action = self.agent.next_action(state)
+            obs = self.env.step(action).observation
+            state = obs.state
+            i, j, _, _ = lattice.state(state)
+            self.visited[i, j] = True
+            self.trajectory.append(state)
+            pred = self.detector.predict([obs.rgb])[0]
+            self.buffer.add(obs.rgb, state, pred)
+        self._state = state
+
+    def _write_records(self) -> None:
+        super()._write_records()
+        write_json(self.out / "trajectory.json", {"states": self.trajectory})
+
+    def _checkpoint_extra(self) -> dict:
+        return {"env_state": self._state, "trajectory": self.trajectory,
+                "visited": np.flatnonzero(self.visited).tolist(),
+                "agent": self.agent.state_dict()}
+
+    def _restore_buffer(self, state: dict) -> None:
+        for s in state["buffer_states"]:
+            obs = self.env.teleport(int(s))
+            self.buffer.add(obs.rgb, obs.state, Detections.empty())
+
+    def _restore_extra(self, state: dict) -> None:
+        self.trajectory = [int(s) for s in state["trajectory"]]
+        self.visited.flat[np.asarray(state["visited"], np.int64)] = True
+        self.agent.load_state_dict(state["agent"])
+        self.agent.on_retrain()
+        self._state = self.env.teleport(int(state["env_state"])).state

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from eal._eal import Lattice
-from eal.consistency import frame_discrepancy
+from eal.consistency import frame_discrepancy, pairs_discrepancy
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
@@ -38,9 +38,12 @@ class ScoringContext:
         rng: the run's generator for ``random``.
         truths: ground truth of each frame (``oracle`` only; ``None`` otherwise).
         class_ap: float ``(C,)`` AP50 per class at the last evaluation (``oracle`` only).
+        overlaps: for ``discrepancy`` on recorded trajectories: int64 ``(P, 2)`` pairs of
+            frames and their float64 ``(P, 4)`` overlap regions in each (homography); ``None``
+            pairs lattice neighbours with the regions of the action between them.
     """
 
-    lattice: Lattice
+    lattice: Lattice | None
     camera: Camera
     states: Sequence[int]
     predictions: Sequence[Detections]
@@ -48,9 +51,16 @@ class ScoringContext:
     truths: Sequence[GroundTruth] | None = None
     class_ap: np.ndarray | None = None
     discrepancy_kwargs: dict = field(default_factory=dict)
+    overlaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 def discrepancy(ctx: ScoringContext) -> np.ndarray:
+    if ctx.overlaps is not None:
+        pairs, regions_a, regions_b = ctx.overlaps
+        return pairs_discrepancy(pairs, regions_a, regions_b, ctx.predictions, ctx.camera,
+                                 **ctx.discrepancy_kwargs).frames
+    if ctx.lattice is None:
+        raise InputError("discrepancy: needs a lattice or the frames' overlaps")
     return frame_discrepancy(ctx.lattice, ctx.states, ctx.predictions, ctx.camera,
                              **ctx.discrepancy_kwargs).frames
 

@@ -1,8 +1,16 @@
 """The Adaptive agent's surrogate: a random forest of the score over lattice states (§III-C).
 
-The forest (scikit-learn's ``RandomForestRegressor``, its default hyper-parameters) is fit on
-the visited states and their current scores; ``mu`` and ``sigma`` are the mean and standard
-deviation of the trees' predictions, and ``UCB = mu + kappa * sigma`` (paper: kappa = 3).
+The forest is fit on the visited states and their current scores; ``mu`` and ``sigma`` are
+the mean and standard deviation of the trees' predictions, and ``UCB = mu + kappa * sigma``
+(paper: kappa = 3). Two backends, with scikit-learn's default hyper-parameters (100 fully
+grown trees, every feature at every split, bootstrap):
+
+- ``"sklearn"`` (the default): ``sklearn.ensemble.RandomForestRegressor``, each tree predicting
+  every reachable state.
+- ``"rust"``: :class:`eal.Forest`, a histogram forest whose split search is exact on lattice
+  features; its UCB descends each tree once over the whole lattice
+  (:meth:`eal.Forest.predict_grid`) instead of state by state. docs/benchmarks.md gives its
+  speed and its held-out R^2 beside scikit-learn's.
 """
 
 from __future__ import annotations
@@ -11,22 +19,33 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from eal._eal import Lattice
+from eal._eal import Forest, Lattice
 from eal.errors import InputError
 
-__all__ = ["ForestSurrogate", "state_features"]
+__all__ = ["SURROGATES", "ForestSurrogate", "axis_features", "state_features"]
+
+SURROGATES = ("sklearn", "rust")
+
+# Which lattice axis (row, column, yaw, pitch) each feature is a function of.
+_FEATURE_AXES = (0, 1, 2, 2, 3)
+
+
+def axis_features(lattice: Lattice) -> list[np.ndarray]:
+    """Per feature, float64 values over its axis: row and column scaled to [0, 1], the
+    heading as sin and cos, the pitch scaled to [0, 1]. Feature ``f`` of a state is
+    ``axis_features(lattice)[f][coordinate of the state on axis _FEATURE_AXES[f]]``."""
+    h, w, n_yaw, n_pitch = lattice.shape
+    angle = 2 * np.pi * np.arange(n_yaw) / n_yaw
+    return [np.arange(h) / max(h - 1, 1), np.arange(w) / max(w - 1, 1), np.sin(angle),
+            np.cos(angle), np.arange(n_pitch) / max(n_pitch - 1, 1)]
 
 
 def state_features(lattice: Lattice, states: np.ndarray) -> np.ndarray:
-    """float64 ``(K, 5)`` features of flat states: row and column scaled to [0, 1], the
-    heading as (sin, cos), and the pitch scaled to [0, 1]."""
-    coords = lattice.states_of(np.asarray(states, np.int64)).astype(np.float64)
-    h, w, n_yaw, n_pitch = lattice.shape
-    angle = 2 * np.pi * coords[:, 2] / n_yaw
-    return np.column_stack([
-        coords[:, 0] / max(h - 1, 1), coords[:, 1] / max(w - 1, 1), np.sin(angle),
-        np.cos(angle), coords[:, 3] / max(n_pitch - 1, 1),
-    ])
+    """float64 ``(K, 5)`` features of flat states (see :func:`axis_features`)."""
+    coords = lattice.states_of(np.asarray(states, np.int64))
+    tables = axis_features(lattice)
+    return np.column_stack([table[coords[:, axis]]
+                            for table, axis in zip(tables, _FEATURE_AXES, strict=True)])
 
 
 class ForestSurrogate:
@@ -37,24 +56,27 @@ class ForestSurrogate:
         kappa: the UCB exploration weight.
         seed: seeds the forest's bootstrap and feature draws.
         n_estimators: trees (scikit-learn's default: 100).
+        backend: ``"sklearn"`` or ``"rust"`` (see the module's documentation).
     """
 
     def __init__(self, lattice: Lattice, *, kappa: float = 3.0, seed: int | None = None,
-                 n_estimators: int = 100) -> None:
+                 n_estimators: int = 100, backend: str = "sklearn") -> None:
         if not np.isfinite(kappa) or kappa < 0:
             raise InputError(f"surrogate: kappa must be >= 0, got {kappa}")
+        if backend not in SURROGATES:
+            raise InputError(f"surrogate: backend must be one of {list(SURROGATES)}, got "
+                             f"{backend!r}")
         self.lattice = lattice
         self.kappa = float(kappa)
         self.seed = seed
         self.n_estimators = int(n_estimators)
+        self.backend = backend
         self._forest = None
         self._reachable = lattice.reachable_states()
-        self._features = state_features(lattice, self._reachable)
+        self._features: np.ndarray | None = None  # sklearn's, built on first use
 
     def fit(self, states: Sequence[int], values: Sequence[float]) -> None:
         """Fits on the visited ``states`` (flat) and their scores (float, same length)."""
-        from sklearn.ensemble import RandomForestRegressor
-
         states = np.asarray(states, np.int64).reshape(-1)
         values = np.asarray(values, np.float64).reshape(-1)
         if len(states) != len(values):
@@ -64,9 +86,15 @@ class ForestSurrogate:
         if len(states) < 2:
             self._forest = None
             return
+        x = state_features(self.lattice, states)
+        if self.backend == "rust":
+            self._forest = Forest.fit(x, values, n_trees=self.n_estimators, seed=self.seed)
+            return
+        from sklearn.ensemble import RandomForestRegressor
+
         forest = RandomForestRegressor(n_estimators=self.n_estimators, random_state=self.seed,
                                        n_jobs=1)
-        forest.fit(state_features(self.lattice, states), values)
+        forest.fit(x, values)
         self._forest = forest
 
     def mean_std(self) -> tuple[np.ndarray, np.ndarray]:
@@ -75,12 +103,25 @@ class ForestSurrogate:
         if self._forest is None:
             zeros = np.zeros(len(self._reachable))
             return zeros, zeros.copy()
+        if isinstance(self._forest, Forest):
+            mu, sigma = self._grid()
+            return mu.reshape(-1)[self._reachable], sigma.reshape(-1)[self._reachable]
+        if self._features is None:
+            self._features = state_features(self.lattice, self._reachable)
         per_tree = np.stack([t.predict(self._features) for t in self._forest.estimators_])
         return per_tree.mean(axis=0), per_tree.std(axis=0)
 
+    def _grid(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._forest.predict_grid(list(self.lattice.shape), list(_FEATURE_AXES),
+                                         axis_features(self.lattice))
+
     def ucb(self) -> np.ndarray:
         """float64 ``(H, W, n_yaw, n_pitch)``: mu + kappa sigma on reachable states, 0 elsewhere."""
-        mu, sigma = self.mean_std()
         out = np.zeros(self.lattice.n_states)
-        out[self._reachable] = mu + self.kappa * sigma
+        if isinstance(self._forest, Forest):
+            mu, sigma = self._grid()
+            out[self._reachable] = (mu + self.kappa * sigma).reshape(-1)[self._reachable]
+        else:
+            mu, sigma = self.mean_std()
+            out[self._reachable] = mu + self.kappa * sigma
         return out.reshape(self.lattice.shape)

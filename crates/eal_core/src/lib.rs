@@ -7,6 +7,7 @@
 //! - [`planner`]: path-aware acquisition (one Dijkstra from the start, alpha per candidate).
 //! - [`discrepancy`]: Prediction Discrepancy between overlapping frames.
 //! - [`ccms`]: Class-Conditioned Matching Similarity between images (PPAL).
+//! - [`forest`]: a histogram random-forest regressor, evaluated over the whole lattice at once.
 //! - [`kmedoids`]: k-medoids with fixed medoids (the already annotated frames).
 //!
 //! Every fallible function returns [`EalError`]; no input makes these kernels panic.
@@ -14,6 +15,7 @@
 pub mod ccms;
 pub mod discrepancy;
 pub mod error;
+pub mod forest;
 pub mod kmedoids;
 pub mod lattice;
 pub mod planner;

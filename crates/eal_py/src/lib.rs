@@ -4,6 +4,7 @@
 
 mod convert;
 mod error;
+mod forest;
 mod kernels;
 mod lattice;
 
@@ -12,6 +13,7 @@ use pyo3::prelude::*;
 #[pymodule(gil_used = false)]
 fn _eal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<forest::Forest>()?;
     m.add_class::<lattice::Lattice>()?;
     m.add_class::<lattice::Plan>()?;
     m.add_function(wrap_pyfunction!(lattice::plan, m)?)?;

@@ -19,12 +19,12 @@ class AdaptiveAgent(Agent):
     name = "adaptive"
 
     def __init__(self, ctx: AgentContext, *, candidates: int = 50, kappa: float = 3.0,
-                 n_estimators: int = 100) -> None:
+                 n_estimators: int = 100, surrogate: str = "sklearn") -> None:
         super().__init__(ctx)
         self.candidates = candidates
         self.surrogate = ForestSurrogate(ctx.lattice, kappa=kappa,
                                          seed=int(ctx.rng.integers(2**31)),
-                                         n_estimators=n_estimators)
+                                         n_estimators=n_estimators, backend=surrogate)
         self.last_ucb: np.ndarray | None = None
 
     def refit(self) -> np.ndarray:
