@@ -73,7 +73,7 @@ def _house_lattice():
     return eal.Lattice(reach, 8, 4)
 
 
-@pytest.mark.parametrize("name", sorted(AGENTS))
+@pytest.mark.parametrize("name", [*sorted(AGENTS), "adaptive-rust"])
 def test_agents_take_legal_actions_for_their_budget(name):
     lattice = _house_lattice()
     visited = np.zeros((10, 12), bool)
@@ -83,7 +83,9 @@ def test_agents_take_legal_actions_for_their_budget(name):
                        buffer_states=lambda: np.asarray(seen_states, np.int64),
                        feedback=lambda: rng.random(len(seen_states)),
                        rng=np.random.default_rng(0))
-    kwargs = {"n_estimators": 10} if name == "adaptive" else {}
+    kwargs = {"n_estimators": 10} if name.startswith("adaptive") else {}
+    if name == "adaptive-rust":
+        name, kwargs["surrogate"] = "adaptive", "rust"
     agent = AGENTS[name](ctx, **kwargs)
     state = lattice.index((0, 0, 0, 1))
     for _ in range(150):

@@ -2,8 +2,9 @@
 
 A robot adapts its object detector to a new environment under two budgets at once:
 navigation steps and annotations. The hot kernels (the path-aware planner on the state
-lattice, Prediction Discrepancy, CCMS, k-medoids, the surrogate's random forest) are Rust, re-exported here from the private
-extension ``eal._eal``; the orchestration (overlap regions, selection, features) is Python.
+lattice, Prediction Discrepancy, CCMS, k-medoids, the surrogate's random forest) are Rust,
+re-exported here from the private extension ``eal._eal``; the orchestration (overlap regions,
+selection, features) is Python.
 """
 
 from __future__ import annotations

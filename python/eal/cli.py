@@ -13,25 +13,54 @@ __all__ = ["main"]
 
 def _run(args: argparse.Namespace) -> int:
     from eal.config import load_config
+    from eal.oracle import ReviewPending
     from eal.run import resume, run
 
-    if args.resume is not None:
-        metrics = resume(Path(args.resume))
-        print(f"mAP50: round 0 {metrics[0]['map50']:.4f} -> round {metrics[-1]['round']} "
-              f"{metrics[-1]['map50']:.4f}")
-        return 0
+    try:
+        if args.resume is not None:
+            metrics = resume(Path(args.resume))
+            print(f"mAP50: round 0 {metrics[0]['map50']:.4f} -> round "
+                  f"{metrics[-1]['round']} {metrics[-1]['map50']:.4f}")
+            return 0
+        return _start(args, load_config, run)
+    except ReviewPending as pending:
+        print(f"paused: {pending}", file=sys.stderr)
+        return 3
+
+
+def _start(args: argparse.Namespace, load_config, run) -> int:
     overrides = {"score": args.score, "agent": args.agent, "house": args.house,
-                 "seed": args.seed, "surrogate": args.surrogate}
-    config = load_config(args.preset, args.config, overrides)
+                 "seed": args.seed, "surrogate": args.surrogate, "env": args.env,
+                 "data": args.data, "oracle": args.oracle, "owl_weights": args.owl_weights,
+                 "review": True if args.review else None}
+    preset = args.preset or ("robot" if args.env == "replay" else "quick")
+    config = load_config(preset, args.config, overrides)
     if args.model is not None:
         from dataclasses import replace
 
         config = replace(config, detector=replace(config.detector, model=args.model))
+    where = f"replay-{Path(config.data or 'data').name}" if config.env == "replay" \
+        else f"{config.agent}-h{config.house}"
     out = Path(args.out) if args.out else Path("runs") / (
-        f"{args.preset}-{config.score}-{config.agent}-h{config.house}-s{config.seed}")
+        f"{preset}-{config.score}-{where}-s{config.seed}")
     metrics = run(config, out)
     first, last = metrics[0]["map50"], metrics[-1]["map50"]
     print(f"mAP50: round 0 {first:.4f} -> round {metrics[-1]['round']} {last:.4f}")
+    return 0
+
+
+def _record(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from eal.envs.replay import record_house_dataset
+
+    ds = record_house_dataset(args.out, house=args.house, trajectories=args.trajectories,
+                              steps=args.steps, heldout=args.heldout, pretrain=args.pretrain,
+                              image_size=args.image_size, seed=args.seed)
+    print(f"{args.out}: {len(ds.trajectories)} trajectories of {args.steps} steps, "
+          f"{len(ds.heldout)} held-out and {len(ds.pretrain or ())} pretraining frames; run it "
+          f"with: eal run --env replay --data {args.out}")
     return 0
 
 
@@ -59,11 +88,24 @@ def main(argv: list[str] | None = None) -> int:
                                      "object detection under navigation and annotation budgets.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="one run of Algorithm 1 on a house of the embedded suite")
-    p.add_argument("--preset", default="quick", help="quick (a 2-core CPU) or paper")
+    p.add_argument("--preset", default=None,
+                   help="quick (a 2-core CPU; the default), paper, or robot (the default with "
+                        "--env replay)")
     p.add_argument("--config", default=None, help="a .json or .toml file of settings")
     p.add_argument("--score", default=None,
                    help="discrepancy, count, entropy, random or oracle")
     p.add_argument("--agent", default=None, help="adaptive, frontier, sweep or random")
+    p.add_argument("--env", default=None, choices=["house", "replay"],
+                   help="the embedded MuJoCo houses (default) or recorded trajectories")
+    p.add_argument("--data", default=None, metavar="DIR",
+                   help="the replay dataset (docs/replay-format.md; `eal record` makes one)")
+    p.add_argument("--oracle", default=None, choices=["ground-truth", "owl"],
+                   help="who labels the selected frames (default: ground truth)")
+    p.add_argument("--owl-weights", default=None, metavar="DIR",
+                   help="a local OWLv2 folder (save_pretrained layout) for --oracle owl")
+    p.add_argument("--review", action="store_true",
+                   help="a person corrects the OWLv2 proposals (Label Studio or COCO files); "
+                        "the run pauses for each batch and continues with --resume")
     p.add_argument("--surrogate", default=None,
                    help="the Adaptive agent's forest: sklearn (default) or rust")
     p.add_argument("--model", default=None, help="a yaml name (yolov5nu.yaml, ...) or a .pt")
@@ -73,6 +115,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (its config.json)")
     p.set_defaults(handler=_run)
+    rec = sub.add_parser("record", help="film a replay dataset in an embedded MuJoCo house")
+    rec.add_argument("--out", required=True, help="the new dataset's folder")
+    rec.add_argument("--house", type=int, default=1000)
+    rec.add_argument("--trajectories", type=int, default=50)
+    rec.add_argument("--steps", type=int, default=200)
+    rec.add_argument("--heldout", type=int, default=200)
+    rec.add_argument("--pretrain", type=int, default=100)
+    rec.add_argument("--image-size", type=int, default=640)
+    rec.add_argument("--seed", type=int, default=0)
+    rec.set_defaults(handler=_record)
     w = sub.add_parser("sweep", help="scores x agents x houses x seeds x models, resumable")
     w.add_argument("--config", required=True, help="the sweep file (.toml or .json)")
     w.add_argument("--preset", default="quick")

@@ -13,7 +13,11 @@ from eal.errors import InputError
 from eal.scoring import SCORES
 from eal.surrogate import SURROGATES
 
-__all__ = ["PRESETS", "RunConfig", "apply_settings", "load_config", "read_settings"]
+__all__ = ["ENVS", "ORACLES", "PRESETS", "RunConfig", "apply_settings", "load_config",
+           "read_settings"]
+
+ENVS = ("house", "replay")
+ORACLES = ("ground-truth", "owl")
 
 
 @dataclass(frozen=True)
@@ -35,6 +39,13 @@ class RunConfig:
             (:class:`eal.Forest`, faster; see docs/benchmarks.md).
         resnet_weights: a local ResNet state dict for the CCMS features, or None for the frozen
             initial detector's backbone.
+        env: ``house`` (the embedded MuJoCo suite) or ``replay`` (recorded trajectories).
+        data: the replay dataset's folder (``env = "replay"``).
+        trajectories: recorded trajectories replayed per round (paper: 10).
+        oracle: ``ground-truth`` (the simulator's, or the replay dataset's labels) or ``owl``
+            (OWLv2 proposals, see :mod:`eal.oracle`).
+        owl_weights: the local OWLv2 folder (``oracle = "owl"``).
+        review: with ``owl``, a person corrects each batch (the run pauses for it).
         detector: the detector's configuration.
     """
 
@@ -52,11 +63,17 @@ class RunConfig:
     forest_trees: int = 100
     surrogate: str = "sklearn"
     resnet_weights: str | None = None
+    env: str = "house"
+    data: str | None = None
+    trajectories: int = 10
+    oracle: str = "ground-truth"
+    owl_weights: str | None = None
+    review: bool = False
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
     def __post_init__(self) -> None:
         ints = {"rounds": 1, "steps": 1, "annotations": 1, "eval_frames": 1, "pool_factor": 1,
-                "candidates": 1, "forest_trees": 1, "house": 0, "seed": 0}
+                "candidates": 1, "forest_trees": 1, "house": 0, "seed": 0, "trajectories": 1}
         for name, low in ints.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -73,6 +90,18 @@ class RunConfig:
             raise InputError(f"config: agent must be one of {sorted(AGENTS)}, got {self.agent!r}")
         if not isinstance(self.kappa, int | float) or self.kappa < 0:
             raise InputError(f"config: kappa must be a number >= 0, got {self.kappa!r}")
+        if self.env not in ENVS:
+            raise InputError(f"config: env must be one of {list(ENVS)}, got {self.env!r}")
+        if self.data is not None and not Path(self.data).is_dir():
+            raise InputError(f"config: data {self.data!r} is not a folder")
+        if self.oracle not in ORACLES:
+            raise InputError(f"config: oracle must be one of {list(ORACLES)}, got "
+                             f"{self.oracle!r}")
+        if self.oracle == "owl" and not (self.owl_weights and Path(self.owl_weights).is_dir()):
+            raise InputError(f"config: oracle 'owl' needs owl_weights, a local OWLv2 folder; "
+                             f"got {self.owl_weights!r}")
+        if self.review and self.oracle != "owl":
+            raise InputError("config: review corrects OWLv2 proposals: it needs oracle 'owl'")
         if self.resnet_weights is not None and not Path(self.resnet_weights).is_file():
             raise InputError(f"config: resnet_weights {self.resnet_weights!r} does not exist")
 
@@ -95,6 +124,14 @@ PRESETS: dict[str, RunConfig] = {
                                 pretrain_epochs=30, pretrain_lr=0.01,
                                 retrain_epochs=15, retrain_lr=0.02, retrain_warmup_epochs=0.0,
                                 retrain_nominal_batch=16, batch=16),
+    ),
+    # The paper's real-robot budget (R = 5 rounds of 10 recorded trajectories, A = 20, 640 px,
+    # YOLOv5m pretrained 100 epochs at lr 0.05): a GPU machine and a replay dataset.
+    "robot": RunConfig(
+        env="replay", rounds=5, steps=200, annotations=20, trajectories=10,
+        detector=DetectorConfig(model="yolov5mu.yaml", image_size=640, pretrain_epochs=100,
+                                pretrain_lr=0.05, retrain_epochs=50, retrain_lr=0.02, batch=16,
+                                device="0"),
     ),
     # The paper's budget (R = 10, T = 400, A = 20, 640 px, 50 epochs): a GPU machine.
     "paper": RunConfig(

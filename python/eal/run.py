@@ -21,7 +21,7 @@ from eal.errors import InputError
 from eal.loop import RoundLoop
 from eal.store import write_json
 
-__all__ = ["pretraining_dataset", "resume", "run"]
+__all__ = ["make_oracle", "pretraining_dataset", "resume", "run"]
 
 
 def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
@@ -55,17 +55,35 @@ def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, see
     return make
 
 
+def make_oracle(config: RunConfig, class_names: list[str], loop, out: Path):
+    """The configured oracle for ``loop``, or None for the loop's own ground truth: OWLv2
+    proposals (``oracle = "owl"``), corrected by a person when ``review`` is set."""
+    if config.oracle != "owl":
+        return None
+    from eal.oracle import OwlOracle, ReviewOracle
+
+    owl = OwlOracle(config.owl_weights, class_names, device=config.detector.device)
+    return ReviewOracle(owl, lambda f: loop.buffer.frames[f], class_names, Path(out) / "review",
+                        review=config.review)
+
+
 def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
         resume: bool = False) -> list[dict]:
     """Runs ``config`` into the run directory ``out`` and returns the per-round metrics.
 
-    With ``resume``, continues the interrupted run in ``out`` (same configuration) from its
-    last finished round; the result is the same as an uninterrupted run's.
+    ``config.env`` picks the path: ``house`` (a house of the embedded suite) or ``replay``
+    (recorded trajectories, :func:`eal.robot.run_replay`). With ``resume``, continues the
+    interrupted run in ``out`` (same configuration) from its last finished round; the result
+    is the same as an uninterrupted run's.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if not resume:
         write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
+    if config.env == "replay":
+        from eal.robot import run_replay
+
+        return run_replay(config, out, progress, resume=resume)
     det_cfg = config.detector
     started = time.perf_counter()
     detector = Detector(det_cfg, suite_class_names(), out / "detector", progress=progress)
@@ -79,6 +97,7 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
     with suite_env(config.house, image_size=det_cfg.image_size) as env:
         loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
                          progress=progress)
+        loop.oracle = make_oracle(config, detector.class_names, loop, out) or loop.oracle
         metrics = loop.run(resume=resume)
         try:
             from eal.plots import plot_run

@@ -22,7 +22,7 @@ import numpy as np
 from eal._eal import Forest, Lattice
 from eal.errors import InputError
 
-__all__ = ["SURROGATES", "ForestSurrogate", "axis_features", "state_features"]
+__all__ = ["SURROGATES", "FeatureForest", "ForestSurrogate", "axis_features", "state_features"]
 
 SURROGATES = ("sklearn", "rust")
 
@@ -48,6 +48,54 @@ def state_features(lattice: Lattice, states: np.ndarray) -> np.ndarray:
                             for table, axis in zip(tables, _FEATURE_AXES, strict=True)])
 
 
+class FeatureForest:
+    """The forest on plain feature rows, with either backend (the robot path's surrogate,
+    whose states are not on an :class:`eal.Lattice`).
+
+    Args:
+        backend: ``"sklearn"`` or ``"rust"``.
+        seed: seeds the bootstrap and feature draws.
+        n_estimators: trees.
+    """
+
+    def __init__(self, backend: str = "sklearn", seed: int | None = None,
+                 n_estimators: int = 100) -> None:
+        if backend not in SURROGATES:
+            raise InputError(f"surrogate: backend must be one of {list(SURROGATES)}, got "
+                             f"{backend!r}")
+        self.backend, self.seed, self.n_estimators = backend, seed, int(n_estimators)
+        self.model = None
+
+    def fit(self, x: np.ndarray, values: np.ndarray) -> None:
+        """Fits on float64 ``x`` ``(N, D)`` and finite ``values`` ``(N,)``; fewer than two
+        samples leave it unfitted (mean and std 0 everywhere)."""
+        x = np.asarray(x, np.float64)
+        values = np.asarray(values, np.float64).reshape(-1)
+        if len(x) != len(values):
+            raise InputError(f"surrogate: {len(x)} states for {len(values)} values")
+        if not np.all(np.isfinite(values)):
+            raise InputError("surrogate: values must be finite")
+        if len(values) < 2:
+            self.model = None
+        elif self.backend == "rust":
+            self.model = Forest.fit(x, values, n_trees=self.n_estimators, seed=self.seed)
+        else:
+            from sklearn.ensemble import RandomForestRegressor
+
+            self.model = RandomForestRegressor(n_estimators=self.n_estimators,
+                                               random_state=self.seed, n_jobs=1).fit(x, values)
+
+    def mean_std(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """float64 ``(M,)`` mean and standard deviation across trees at rows ``x``."""
+        x = np.asarray(x, np.float64)
+        if self.model is None:
+            return np.zeros(len(x)), np.zeros(len(x))
+        if isinstance(self.model, Forest):
+            return self.model.predict(x)
+        per_tree = np.stack([t.predict(x) for t in self.model.estimators_])
+        return per_tree.mean(axis=0), per_tree.std(axis=0)
+
+
 class ForestSurrogate:
     """Random-forest surrogate of a score over the states of one lattice.
 
@@ -63,15 +111,12 @@ class ForestSurrogate:
                  n_estimators: int = 100, backend: str = "sklearn") -> None:
         if not np.isfinite(kappa) or kappa < 0:
             raise InputError(f"surrogate: kappa must be >= 0, got {kappa}")
-        if backend not in SURROGATES:
-            raise InputError(f"surrogate: backend must be one of {list(SURROGATES)}, got "
-                             f"{backend!r}")
+        self._fitted = FeatureForest(backend, seed, n_estimators)
         self.lattice = lattice
         self.kappa = float(kappa)
         self.seed = seed
         self.n_estimators = int(n_estimators)
         self.backend = backend
-        self._forest = None
         self._reachable = lattice.reachable_states()
         self._features: np.ndarray | None = None  # sklearn's, built on first use
 
@@ -81,35 +126,21 @@ class ForestSurrogate:
         values = np.asarray(values, np.float64).reshape(-1)
         if len(states) != len(values):
             raise InputError(f"surrogate: {len(states)} states for {len(values)} values")
-        if not np.all(np.isfinite(values)):
-            raise InputError("surrogate: values must be finite")
-        if len(states) < 2:
-            self._forest = None
-            return
-        x = state_features(self.lattice, states)
-        if self.backend == "rust":
-            self._forest = Forest.fit(x, values, n_trees=self.n_estimators, seed=self.seed)
-            return
-        from sklearn.ensemble import RandomForestRegressor
+        self._fitted.fit(state_features(self.lattice, states), values)
 
-        forest = RandomForestRegressor(n_estimators=self.n_estimators, random_state=self.seed,
-                                       n_jobs=1)
-        forest.fit(x, values)
-        self._forest = forest
+    @property
+    def _forest(self):
+        return self._fitted.model
 
     def mean_std(self) -> tuple[np.ndarray, np.ndarray]:
         """float64 ``(S,)`` mean and standard deviation across trees at every reachable state
         (zeros before any fit)."""
-        if self._forest is None:
-            zeros = np.zeros(len(self._reachable))
-            return zeros, zeros.copy()
         if isinstance(self._forest, Forest):
             mu, sigma = self._grid()
             return mu.reshape(-1)[self._reachable], sigma.reshape(-1)[self._reachable]
         if self._features is None:
             self._features = state_features(self.lattice, self._reachable)
-        per_tree = np.stack([t.predict(self._features) for t in self._forest.estimators_])
-        return per_tree.mean(axis=0), per_tree.std(axis=0)
+        return self._fitted.mean_std(self._features)
 
     def _grid(self) -> tuple[np.ndarray, np.ndarray]:
         return self._forest.predict_grid(list(self.lattice.shape), list(_FEATURE_AXES),

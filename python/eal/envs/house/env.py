@@ -201,8 +201,9 @@ class HouseEnv:
         """int64 ``(n_objects,)``: the label id of every object in the house (-1: unlabelled)."""
         return self._object_class.copy()
 
-    def _place_camera(self) -> None:
-        x, y, heading, horizon = self.pose()
+    def _place_camera(self, pose: tuple[float, float, float, float] | None = None,
+                      height: float | None = None) -> None:
+        x, y, heading, horizon = self.pose() if pose is None else pose
         h, v = math.radians(heading), math.radians(horizon)
         # Heading 0 faces +y, 90 faces +x (clockwise from above).
         forward = np.array([math.sin(h) * math.cos(v), math.cos(h) * math.cos(v), -math.sin(v)])
@@ -212,9 +213,36 @@ class HouseEnv:
         mat = np.stack([right, up, -forward], axis=1)
         quat = np.zeros(4)
         self._mj.mju_mat2Quat(quat, mat.reshape(-1))
-        self._model.cam_pos[self._cam_id] = (x, y, self.camera_height)
+        z = self.camera_height if height is None else height
+        self._model.cam_pos[self._cam_id] = (x, y, z)
         self._model.cam_quat[self._cam_id] = quat
         self._mj.mj_camlight(self._model, self._data)
+
+    def view(self, x: float, y: float, heading_deg: float, horizon_deg: float = 0.0,
+             camera_height: float | None = None) -> tuple[np.ndarray, GroundTruth]:
+        """The RGB frame and labels seen from a free camera pose (metres, degrees as
+        :meth:`pose` gives them), off the lattice: what the replay recorder films. The
+        lattice state is not changed; the next step or teleport renders from it again."""
+        pose = (float(x), float(y), float(heading_deg), float(horizon_deg))
+        if not all(math.isfinite(v) for v in pose):
+            raise InputError(f"view: the pose must be finite, got {pose}")
+        height = self.camera_height if camera_height is None else float(camera_height)
+        if not 0.1 <= height <= 2.4:
+            raise InputError(f"view: camera_height must be in 0.1..2.4 m, got {height}")
+        try:
+            self._place_camera(pose, height)
+            self._renderer.update_scene(self._data, camera=self._cam_id)
+            rgb = self._renderer.render().copy()
+            self._renderer.enable_segmentation_rendering()
+            try:
+                self._renderer.update_scene(self._data, camera=self._cam_id)
+                seg = self._renderer.render()
+            finally:
+                self._renderer.disable_segmentation_rendering()
+        finally:
+            self._place_camera()
+        self._rgb = None  # the lattice frame is rendered again on the next step
+        return rgb, self._boxes_from_segmentation(seg)
 
     def _render_rgb(self) -> np.ndarray:
         self._place_camera()

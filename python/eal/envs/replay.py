@@ -1,0 +1,589 @@
+"""Recorded robot trajectories (the paper's Spot experiments), replayed offline.
+
+A replay dataset is a folder (docs/replay-format.md gives the format in full)::
+
+    DIR/dataset.json          format, class names, lattice, camera, the file lists below
+    DIR/trajectories/*.json   per trajectory: frames, poses, actions, optional labels
+    DIR/heldout.json          labelled frames for the evaluation (paper: 200)
+    DIR/pretrain.json         labelled frames for the initial detector (optional; paper: 100)
+    DIR/images/...            the frames (PNG or JPEG), referenced by relative paths
+
+:func:`load_replay` validates all of it and names every problem it finds (missing frames,
+mismatched lengths, bad poses, labels outside the frame, paths that leave the root).
+:func:`record_house_dataset` films such a dataset in a MuJoCo house of the embedded suite,
+with a robot that moves like the paper's Spot, so that the real-robot path runs here end to
+end.
+
+The robot lattice is the paper's: 0.15 m cells, 10 degree headings, three body heights; the
+actions are forward, backward, left, right, rotate clockwise and counter-clockwise, sit,
+stand and crouch. Poses are continuous (the robot does not move on the lattice); a state is a
+pose binned to the lattice.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eal.envs.protocol import GroundTruth
+from eal.errors import InputError, PlanningError
+from eal.overlap import Camera
+
+__all__ = [
+    "REPLAY_FORMAT",
+    "ROBOT_ACTIONS",
+    "LabelledFrames",
+    "ReplayDataError",
+    "ReplayDataset",
+    "RobotLattice",
+    "Trajectory",
+    "load_replay",
+    "record_house_dataset",
+]
+
+REPLAY_FORMAT = "eal-replay/1"
+ROBOT_ACTIONS = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw", "sit",
+                 "stand", "crouch")
+_HEIGHT_ACTIONS = {"sit": "sit", "stand": "stand", "crouch": "crouch"}
+# The recorder's camera height per body height, metres (Spot's body cameras sit about here).
+CAMERA_HEIGHTS = {"sit": 0.45, "crouch": 0.65, "stand": 0.9}
+# A recorded step moves the robot by at most this many cells (3 Hz downsampling of a walk).
+MAX_STEP_CELLS = 4
+
+
+class ReplayDataError(InputError):
+    """A replay dataset that cannot be used; ``problems`` lists what is wrong."""
+
+    def __init__(self, root: Path, problems: list[str]) -> None:
+        self.problems = problems
+        shown = "\n  - ".join(problems[:20])
+        more = f"\n  ... and {len(problems) - 20} more" if len(problems) > 20 else ""
+        super().__init__(f"replay dataset {str(root)!r} has {len(problems)} problem(s):\n"
+                         f"  - {shown}{more}")
+
+
+@dataclass(frozen=True)
+class RobotLattice:
+    """The robot's state lattice: a pose ``(x, y, yaw_deg, height)`` binned to
+    ``(row, column, yaw, height)`` cells of ``cell_m`` metres and ``yaw_deg`` degrees.
+
+    Attributes:
+        cell_m, yaw_deg: bin sizes (paper: 0.15 m, 10 degrees).
+        heights: the body heights' names, lowest first (paper: sit, crouch, stand).
+        origin: ``(x, y)`` of the grid's corner, metres.
+        shape: ``(H, W, n_yaw, n_heights)``.
+    """
+
+    cell_m: float
+    yaw_deg: float
+    heights: tuple[str, ...]
+    origin: tuple[float, float]
+    shape: tuple[int, int, int, int]
+
+    @property
+    def n_states(self) -> int:
+        return int(np.prod(self.shape))
+
+    def states(self, poses: np.ndarray) -> np.ndarray:
+        """int64 ``(K,)`` flat states of float ``(K, 4)`` poses (x, y, yaw_deg, height id)."""
+        poses = np.asarray(poses, np.float64).reshape(-1, 4)
+        h, w, n_yaw, n_h = self.shape
+        row = np.clip(np.floor((poses[:, 1] - self.origin[1]) / self.cell_m), 0, h - 1)
+        col = np.clip(np.floor((poses[:, 0] - self.origin[0]) / self.cell_m), 0, w - 1)
+        yaw = np.round(poses[:, 2] / self.yaw_deg).astype(np.int64) % n_yaw
+        height = np.clip(poses[:, 3], 0, n_h - 1)
+        return np.ravel_multi_index((row.astype(np.int64), col.astype(np.int64), yaw,
+                                     height.astype(np.int64)), self.shape).astype(np.int64)
+
+    def coords(self, states: np.ndarray) -> np.ndarray:
+        """int64 ``(K, 4)`` (row, column, yaw, height) of flat states."""
+        return np.stack(np.unravel_index(np.asarray(states, np.int64), self.shape),
+                        axis=1).astype(np.int64)
+
+    def features(self, states: np.ndarray) -> np.ndarray:
+        """float64 ``(K, 5)`` surrogate features of flat states: row and column scaled to
+        [0, 1], the heading as (sin, cos), the height scaled to [0, 1] (the simulator
+        lattice's features, with the body height in place of the pitch)."""
+        c = self.coords(states).astype(np.float64)
+        h, w, n_yaw, n_h = self.shape
+        angle = 2 * np.pi * c[:, 2] / n_yaw
+        return np.column_stack([c[:, 0] / max(h - 1, 1), c[:, 1] / max(w - 1, 1),
+                                np.sin(angle), np.cos(angle), c[:, 3] / max(n_h - 1, 1)])
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One recorded trajectory: ``frames`` (absolute paths), ``poses`` float64 ``(T, 4)``
+    (x, y, yaw_deg, height id), ``actions`` (the action that led to each step; ``None`` for
+    the first), ``labels`` per step (``None`` where a step has none)."""
+
+    name: str
+    frames: tuple[Path, ...]
+    poses: np.ndarray
+    actions: tuple[str | None, ...]
+    labels: tuple[GroundTruth | None, ...]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+@dataclass(frozen=True)
+class LabelledFrames:
+    """Labelled frames (the held-out and pretraining sets): paths and their labels."""
+
+    frames: tuple[Path, ...]
+    labels: tuple[GroundTruth, ...]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+@dataclass(frozen=True)
+class ReplayDataset:
+    """A validated replay dataset (see :func:`load_replay`)."""
+
+    root: Path
+    class_names: list[str]
+    lattice: RobotLattice
+    camera: Camera
+    trajectories: tuple[Trajectory, ...]
+    heldout: LabelledFrames
+    pretrain: LabelledFrames | None
+
+    def read_frame(self, path: Path) -> np.ndarray:
+        """The uint8 ``(H, W, 3)`` RGB frame at ``path``, checked against the camera size."""
+        import cv2
+
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise InputError(f"replay: cannot read the frame {str(path)!r}")
+        if bgr.shape[:2] != (self.camera.height, self.camera.width):
+            raise InputError(f"replay: frame {str(path)!r} is {bgr.shape[1]}x{bgr.shape[0]}, "
+                             f"the camera is {self.camera.width}x{self.camera.height}")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    def read_frames(self, paths: Sequence[Path]) -> np.ndarray:
+        """uint8 ``(N, H, W, 3)``."""
+        if not paths:
+            return np.zeros((0, self.camera.height, self.camera.width, 3), np.uint8)
+        return np.stack([self.read_frame(p) for p in paths])
+
+    def fingerprint(self) -> str:
+        """A short hash of ``dataset.json`` and the file lists (names the cached detector)."""
+        import hashlib
+
+        blob = (self.root / "dataset.json").read_bytes()
+        for t in self.trajectories:
+            blob += "".join(map(str, t.frames)).encode()
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+
+# ---------------------------------------------------------------------------- loading
+
+
+class _Checker:
+    """Collects problems instead of stopping at the first, so one load names them all."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.resolved_root = root.resolve()
+        self.problems: list[str] = []
+
+    def fail(self, message: str) -> None:
+        self.problems.append(message)
+
+    def path(self, value: object, where: str, must_exist: bool = True) -> Path | None:
+        if not isinstance(value, str) or not value:
+            self.fail(f"{where}: expected a relative path, got {value!r}")
+            return None
+        rel = Path(value)
+        if rel.is_absolute():
+            self.fail(f"{where}: {value!r} is absolute (paths are relative to the root)")
+            return None
+        full = (self.root / rel).resolve()
+        if not full.is_relative_to(self.resolved_root):
+            self.fail(f"{where}: {value!r} leaves the dataset root")
+            return None
+        if must_exist and not full.is_file():
+            self.fail(f"{where}: {value!r} does not exist")
+            return None
+        return full
+
+    def json(self, path: Path, where: str) -> object | None:
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError) as err:
+            self.fail(f"{where}: cannot read {path.name} ({err})")
+            return None
+
+    def labels(self, value: object, where: str, classes: dict[str, int],
+               camera: Camera) -> GroundTruth | None:
+        """``[{"class": name, "box": [x0, y0, x1, y1]}, ...]`` in pixels."""
+        if not isinstance(value, list):
+            self.fail(f"{where}: labels must be a list, got {type(value).__name__}")
+            return None
+        boxes, ids = [], []
+        for k, item in enumerate(value):
+            if not isinstance(item, dict) or set(item) != {"class", "box"}:
+                self.fail(f"{where}[{k}]: expected {{'class': name, 'box': [x0, y0, x1, y1]}}")
+                continue
+            if item["class"] not in classes:
+                self.fail(f"{where}[{k}]: unknown class {item['class']!r}")
+                continue
+            box = item["box"]
+            if (not isinstance(box, list) or len(box) != 4
+                    or not all(isinstance(v, int | float) and math.isfinite(v) for v in box)):
+                self.fail(f"{where}[{k}]: box must be 4 finite numbers, got {box!r}")
+                continue
+            x0, y0, x1, y1 = box
+            if not (0 <= x0 < x1 <= camera.width and 0 <= y0 < y1 <= camera.height):
+                self.fail(f"{where}[{k}]: box {box} is empty or outside the "
+                          f"{camera.width}x{camera.height} frame")
+                continue
+            boxes.append(box)
+            ids.append(classes[item["class"]])
+        return GroundTruth(np.asarray(boxes, np.float32).reshape(-1, 4),
+                           np.asarray(ids, np.int64))
+
+
+def _labelled_set(check: _Checker, name: str, classes: dict[str, int],
+                  camera: Camera) -> LabelledFrames | None:
+    path = check.path(name, f"dataset.json: {name!r}")
+    if path is None:
+        return None
+    data = check.json(path, name)
+    if data is None:
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("frames"), list) \
+            or not isinstance(data.get("labels"), list):
+        check.fail(f"{name}: expected {{'frames': [...], 'labels': [...]}}")
+        return None
+    if len(data["frames"]) != len(data["labels"]):
+        check.fail(f"{name}: {len(data['frames'])} frames but {len(data['labels'])} label "
+                   f"lists")
+        return None
+    frames, labels = [], []
+    for k, (f, lab) in enumerate(zip(data["frames"], data["labels"], strict=True)):
+        p = check.path(f, f"{name}: frame {k}")
+        gt = check.labels(lab, f"{name}: labels of frame {k}", classes, camera)
+        if p is not None and gt is not None:
+            frames.append(p)
+            labels.append(gt)
+    return LabelledFrames(tuple(frames), tuple(labels))
+
+
+def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: list[str],
+                camera: Camera, cell_m: float) -> Trajectory | None:
+    path = check.path(rel, f"dataset.json: trajectory {rel!r}")
+    if path is None:
+        return None
+    data = check.json(path, rel)
+    if data is None:
+        return None
+    if not isinstance(data, dict):
+        check.fail(f"{rel}: expected a table with 'frames', 'poses' and 'actions'")
+        return None
+    missing = [k for k in ("frames", "poses", "actions") if not isinstance(data.get(k), list)]
+    if missing:
+        check.fail(f"{rel}: missing list(s) {missing}")
+        return None
+    frames, poses, actions = data["frames"], data["poses"], data["actions"]
+    labels = data.get("labels")
+    lengths = {"frames": len(frames), "poses": len(poses), "actions": len(actions)}
+    if labels is not None:
+        lengths["labels"] = len(labels) if isinstance(labels, list) else -1
+    if len(set(lengths.values())) != 1:
+        check.fail(f"{rel}: mismatched lengths {lengths}")
+        return None
+    if not frames:
+        check.fail(f"{rel}: no steps")
+        return None
+    paths = [check.path(f, f"{rel}: frame {k}") for k, f in enumerate(frames)]
+    pose_rows = []
+    for k, pose in enumerate(poses):
+        where = f"{rel}: pose {k}"
+        if not isinstance(pose, dict) or set(pose) != {"x", "y", "yaw_deg", "height"}:
+            check.fail(f"{where}: expected {{'x', 'y', 'yaw_deg', 'height'}}, got {pose!r}")
+            continue
+        xyz = [pose["x"], pose["y"], pose["yaw_deg"]]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in xyz):
+            check.fail(f"{where}: x, y, yaw_deg must be finite numbers, got {xyz}")
+            continue
+        if pose["height"] not in heights:
+            check.fail(f"{where}: height {pose['height']!r} is not one of {heights}")
+            continue
+        pose_rows.append([*map(float, xyz), float(heights.index(pose["height"]))])
+    for k, a in enumerate(actions):
+        if k == 0 and a is None:
+            continue
+        if a not in ROBOT_ACTIONS:
+            check.fail(f"{rel}: action {k} is {a!r}, not one of {list(ROBOT_ACTIONS)}")
+        elif a in _HEIGHT_ACTIONS and k < len(poses) and isinstance(poses[k], dict) \
+                and poses[k].get("height") != _HEIGHT_ACTIONS[a]:
+            check.fail(f"{rel}: action {k} is {a!r} but the pose's height is "
+                       f"{poses[k].get('height')!r}")
+    if len(pose_rows) == len(poses):
+        arr = np.asarray(pose_rows, np.float64)
+        jumps = np.hypot(*np.diff(arr[:, :2], axis=0).T) if len(arr) > 1 else np.zeros(0)
+        for k in np.nonzero(jumps > MAX_STEP_CELLS * cell_m)[0]:
+            check.fail(f"{rel}: the robot jumps {jumps[k]:.2f} m between steps {k} and {k + 1}"
+                       f" (more than {MAX_STEP_CELLS} cells: a bad pose or a missing step)")
+    gts: list[GroundTruth | None] = [None] * len(frames)
+    if isinstance(labels, list):
+        for k, lab in enumerate(labels):
+            if lab is not None:
+                gts[k] = check.labels(lab, f"{rel}: labels of step {k}", classes, camera)
+    if any(p is None for p in paths) or len(pose_rows) != len(poses):
+        return None
+    return Trajectory(Path(rel).stem, tuple(paths), np.asarray(pose_rows, np.float64),
+                      tuple(actions), tuple(gts))
+
+
+def load_replay(root: str | Path) -> ReplayDataset:
+    """Loads and validates a replay dataset (docs/replay-format.md).
+
+    Raises:
+        ReplayDataError: (an :class:`eal.InputError`) listing every problem found.
+    """
+    root = Path(root)
+    check = _Checker(root)
+    if not (root / "dataset.json").is_file():
+        raise ReplayDataError(root, ["dataset.json is missing (is this a replay dataset?)"])
+    meta = check.json(root / "dataset.json", "dataset.json")
+    if not isinstance(meta, dict):
+        raise ReplayDataError(root, check.problems or ["dataset.json must hold a table"])
+    if meta.get("format") != REPLAY_FORMAT:
+        check.fail(f"dataset.json: format must be {REPLAY_FORMAT!r}, got {meta.get('format')!r}")
+    names = meta.get("class_names")
+    if not isinstance(names, list) or not names or not all(isinstance(n, str) for n in names) \
+            or len(set(names)) != len(names):
+        check.fail(f"dataset.json: class_names must be distinct strings, got {names!r}")
+        names = []
+    lat = meta.get("lattice", {})
+    cell_m, yaw_deg = lat.get("cell_m", 0.15), lat.get("yaw_deg", 10.0)
+    heights = lat.get("heights", ["sit", "crouch", "stand"])
+    if not isinstance(cell_m, int | float) or not cell_m > 0:
+        check.fail(f"dataset.json: lattice.cell_m must be > 0, got {cell_m!r}")
+        cell_m = 0.15
+    if not isinstance(yaw_deg, int | float) or not 0 < yaw_deg <= 180 \
+            or abs(360 / yaw_deg - round(360 / yaw_deg)) > 1e-9:
+        check.fail(f"dataset.json: lattice.yaw_deg must divide 360, got {yaw_deg!r}")
+        yaw_deg = 10.0
+    if not isinstance(heights, list) or not heights or len(set(heights)) != len(heights):
+        check.fail(f"dataset.json: lattice.heights must be distinct names, got {heights!r}")
+        heights = ["sit", "crouch", "stand"]
+    cam = meta.get("camera", {})
+    try:
+        camera = Camera(int(cam["width"]), int(cam["height"]), float(cam.get("hfov_deg", 90.0)),
+                        float(cam.get("vfov_deg", cam.get("hfov_deg", 90.0))))
+    except (KeyError, TypeError, ValueError, InputError) as err:
+        check.fail(f"dataset.json: camera needs width, height (and hfov_deg): {err}")
+        camera = Camera()
+    classes = {n: k for k, n in enumerate(names)}
+    rels = meta.get("trajectories")
+    if not isinstance(rels, list) or not rels:
+        check.fail("dataset.json: trajectories must list at least one file")
+        rels = []
+    trajectories = [_trajectory(check, r, classes, heights, camera, float(cell_m))
+                    for r in rels]
+    heldout = _labelled_set(check, meta.get("heldout", "heldout.json"), classes, camera)
+    pretrain = (_labelled_set(check, meta["pretrain"], classes, camera)
+                if meta.get("pretrain") else None)
+    if heldout is not None and len(heldout) == 0:
+        check.fail("heldout: no frames (the evaluation needs some)")
+    if check.problems:
+        raise ReplayDataError(root, check.problems)
+    poses = np.concatenate([t.poses for t in trajectories])
+    origin = (float(poses[:, 0].min()), float(poses[:, 1].min()))
+    extent = poses[:, :2].max(axis=0) - np.asarray(origin)
+    shape = (int(extent[1] // cell_m) + 1, int(extent[0] // cell_m) + 1,
+             round(360 / yaw_deg), len(heights))
+    lattice = RobotLattice(float(cell_m), float(yaw_deg), tuple(heights), origin, shape)
+    return ReplayDataset(root, list(names), lattice, camera, tuple(trajectories),
+                         heldout, pretrain)
+
+
+# ---------------------------------------------------------------------------- recording
+
+
+def _labels_json(gt: GroundTruth, names: Sequence[str]) -> list[dict]:
+    return [{"class": names[int(c)], "box": [round(float(v), 2) for v in b]}
+            for b, c in zip(gt.boxes, gt.classes, strict=True)]
+
+
+def _write_frame(root: Path, rel: str, rgb: np.ndarray) -> str:
+    import cv2
+
+    path = root / rel
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+        raise InputError(f"record: cannot write {str(path)!r}")
+    return rel
+
+
+class _Pilot:
+    """A Spot-like robot in a house: walks between random waypoints along the house's
+    free cells, with random rotations, sitting and crouching injected (paper §V-A)."""
+
+    def __init__(self, env, rng: np.random.Generator, cell_m: float, yaw_deg: float) -> None:
+        self.env, self.rng = env, rng
+        self.cell_m, self.yaw_deg = cell_m, yaw_deg
+        lattice = env.lattice
+        self.free = np.asarray(lattice.reachable)
+        self.grid = 0.25  # the house's cell size
+        cells = np.argwhere(self.free)
+        i, j = cells[rng.integers(len(cells))]
+        self.x, self.y = (j + 0.5) * self.grid, (i + 0.5) * self.grid
+        self.yaw = float(rng.integers(round(360 / yaw_deg))) * yaw_deg
+        self.height = "stand"
+        self.route: list[tuple[float, float]] = []
+
+    def _is_free(self, x: float, y: float) -> bool:
+        i, j = int(y // self.grid), int(x // self.grid)
+        return 0 <= i < self.free.shape[0] and 0 <= j < self.free.shape[1] \
+            and bool(self.free[i, j])
+
+    def _new_route(self) -> None:
+        lattice = self.env.lattice
+        here = (int(self.y // self.grid), int(self.x // self.grid))
+        cells = np.argwhere(self.free)
+        goal = cells[self.rng.integers(len(cells))]
+        try:
+            start = lattice.index((*here, 0, 0))
+            actions = lattice.shortest_path(start, lattice.index((int(goal[0]), int(goal[1]),
+                                                                  0, 0)))
+        except (PlanningError, InputError):  # another component of the house: a new goal later
+            actions = []
+        self.route = []
+        state = start if actions else 0
+        for a in actions:  # the cells the shortest path crosses, in order
+            state = lattice.step(state, a)
+            i, j, _, _ = lattice.state(state)
+            cell = ((j + 0.5) * self.grid, (i + 0.5) * self.grid)
+            if not self.route or self.route[-1] != cell:
+                self.route.append(cell)
+
+    def act(self) -> str:
+        """Takes one action and returns its name."""
+        roll = self.rng.random()
+        if roll < 0.04:
+            return self._set_height("sit" if self.height != "sit" else "stand")
+        if roll < 0.08:
+            return self._set_height("crouch" if self.height != "crouch" else "stand")
+        if roll < 0.16:
+            return self._turn(1 if self.rng.random() < 0.5 else -1)
+        while self.route and math.dist(self.route[0], (self.x, self.y)) < self.cell_m:
+            self.route.pop(0)
+        if not self.route:
+            self._new_route()
+            if not self.route:
+                return self._turn(1)
+        tx, ty = self.route[0]
+        # Heading: degrees clockwise from +y, as the house camera takes it.
+        want = math.degrees(math.atan2(tx - self.x, ty - self.y)) % 360
+        error = (want - self.yaw + 180) % 360 - 180
+        if abs(error) > self.yaw_deg / 2:
+            return self._turn(1 if error > 0 else -1)
+        h = math.radians(self.yaw)
+        nx, ny = self.x + self.cell_m * math.sin(h), self.y + self.cell_m * math.cos(h)
+        if not self._is_free(nx, ny):
+            self.route = []
+            return self._turn(1)
+        self.x, self.y = nx, ny
+        return "forward"
+
+    def _turn(self, direction: int) -> str:
+        self.yaw = (self.yaw + direction * self.yaw_deg) % 360
+        return "rotate_cw" if direction > 0 else "rotate_ccw"
+
+    def _set_height(self, height: str) -> str:
+        self.height = height
+        return height
+
+    def film(self) -> tuple[np.ndarray, GroundTruth]:
+        return self.env.view(self.x, self.y, self.yaw, 15.0, CAMERA_HEIGHTS[self.height])
+
+    def pose(self) -> dict:
+        return {"x": round(self.x, 4), "y": round(self.y, 4), "yaw_deg": round(self.yaw, 3),
+                "height": self.height}
+
+
+def record_house_dataset(out: str | Path, *, house: int = 1000, trajectories: int = 50,
+                         steps: int = 200, heldout: int = 200, pretrain: int = 100,
+                         image_size: int = 640, seed: int = 0, cell_m: float = 0.15,
+                         yaw_deg: float = 10.0, progress: bool = True) -> ReplayDataset:
+    """Films a replay dataset in a house of the embedded suite (paper's budget by default:
+    50 trajectories of 200 steps, 200 held-out frames, 100 pretraining frames).
+
+    The robot walks between random waypoints (seeded by ``seed``) with random rotations,
+    sitting and crouching; every step's frame is labelled from the simulator's segmentation.
+    The pretraining frames come from the suite's pretraining houses (the paper's "objects
+    arranged in different configurations" of the same scene), the held-out frames from
+    random poses in ``house``. Returns the dataset, loaded back and validated.
+    """
+    from tqdm.auto import tqdm
+
+    from eal.envs.suite import PRETRAINING_HOUSES, suite_class_names, suite_env
+
+    out = Path(out)
+    if (out / "dataset.json").exists():
+        raise InputError(f"record: {str(out)!r} already holds a dataset")
+    for name, value, low in (("trajectories", trajectories, 1), ("steps", steps, 2),
+                             ("heldout", heldout, 1), ("pretrain", pretrain, 0)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise InputError(f"record: {name} must be an int >= {low}, got {value!r}")
+    names = suite_class_names()
+    rng = np.random.default_rng([seed, house])
+    files = []
+    with suite_env(house, image_size=image_size) as env:
+        for t in tqdm(range(trajectories), desc="recording trajectories", disable=not progress):
+            pilot = _Pilot(env, rng, cell_m, yaw_deg)
+            record: dict[str, list] = {"frames": [], "poses": [], "actions": [], "labels": []}
+            for k in range(steps):
+                action = None if k == 0 else pilot.act()
+                rgb, gt = pilot.film()
+                record["frames"].append(_write_frame(out, f"images/t{t:03d}/{k:04d}.png", rgb))
+                record["poses"].append(pilot.pose())
+                record["actions"].append(action)
+                record["labels"].append(_labels_json(gt, names))
+            rel = f"trajectories/{t:03d}.json"
+            (out / "trajectories").mkdir(parents=True, exist_ok=True)
+            (out / rel).write_text(json.dumps(record))
+            files.append(rel)
+        held: dict[str, list] = {"frames": [], "labels": []}
+        for k in range(heldout):
+            pilot = _Pilot(env, rng, cell_m, yaw_deg)
+            pilot.height = ("sit", "crouch", "stand")[int(rng.integers(3))]
+            rgb, gt = pilot.film()
+            held["frames"].append(_write_frame(out, f"images/heldout/{k:04d}.png", rgb))
+            held["labels"].append(_labels_json(gt, names))
+        (out / "heldout.json").write_text(json.dumps(held))
+    pre: dict[str, list] = {"frames": [], "labels": []}
+    # About 10 frames per pretraining house, as many houses as that takes (at most 64).
+    houses = PRETRAINING_HOUSES[:max(1, min(len(PRETRAINING_HOUSES), pretrain // 10))]
+    per_house = np.array_split(np.arange(pretrain), len(houses))
+    for house_seed, ks in zip(houses, per_house, strict=True):
+        if not len(ks):
+            continue
+        with suite_env(house_seed, image_size=image_size) as env:
+            for k in ks:
+                pilot = _Pilot(env, rng, cell_m, yaw_deg)
+                rgb, gt = pilot.film()
+                pre["frames"].append(_write_frame(out, f"images/pretrain/{k:04d}.png", rgb))
+                pre["labels"].append(_labels_json(gt, names))
+    (out / "pretrain.json").write_text(json.dumps(pre))
+    meta = {"format": REPLAY_FORMAT, "class_names": names,
+            "lattice": {"cell_m": cell_m, "yaw_deg": yaw_deg,
+                        "heights": ["sit", "crouch", "stand"]},
+            "camera": {"width": image_size, "height": image_size, "hfov_deg": 90.0},
+            "trajectories": files, "heldout": "heldout.json",
+            "pretrain": "pretrain.json" if pretrain else None,
+            "source": {"simulator": "eal MuJoCo house", "house": house, "seed": seed}}
+    (out / "dataset.json").write_text(json.dumps(meta, indent=1))
+    return load_replay(out)
