@@ -164,6 +164,8 @@ def test_trajectory_choice_follows_the_summed_acquisition(tiny, tmp_path, monkey
     pairs, ra, rb = loop.overlaps()
     assert len(pairs) + loop.skipped_pairs == 18
     assert np.all(pairs[:, 1] == pairs[:, 0] + 1)
+    assert ra.shape == rb.shape == (len(pairs), 4)
+    assert np.all(ra[:, 2:] > ra[:, :2]) and np.all(ra[:, 2:] <= 128)
 
 
 # ---------------------------------------------------------------------------- the oracle
@@ -357,3 +359,17 @@ def test_eal_run_replay_with_owl_and_review_resumes(tiny, tiny_owl, tmp_path, mo
     assert metrics[-1]["round"] == 1 and metrics[-1]["object_annotations"] == 3
     log = (out / "review" / "corrections.jsonl").read_text().splitlines()
     assert len(log) == 3
+
+
+def test_eal_record_makes_a_loadable_dataset(tmp_path):
+    from eal.cli import main
+
+    out = tmp_path / "rec"
+    assert main(["record", "--out", str(out), "--trajectories", "2", "--steps", "3",
+                 "--heldout", "2", "--pretrain", "0", "--image-size", "64"]) == 0
+    ds = load_replay(out)
+    assert len(ds.trajectories) == 2 and ds.pretrain is None and ds.camera.width == 64
+    with pytest.raises(eal.InputError, match="already holds a dataset"):
+        record_house_dataset(out, trajectories=1, steps=2, heldout=1, pretrain=0)
+    with pytest.raises(eal.InputError, match="steps must be"):
+        record_house_dataset(tmp_path / "other", steps=1)

@@ -116,14 +116,15 @@ class RunConfig:
 
 
 PRESETS: dict[str, RunConfig] = {
-    # Sized for a 2-core CPU: a small detector from scratch at 320 px, a short budget.
+    # Sized for a 2-core CPU: a small detector from scratch at 320 px, a short budget, and an
+    # adaptation that keeps the backbone frozen (docs/benchmarks.md: what was measured).
     "quick": RunConfig(
-        rounds=3, steps=60, annotations=6, eval_frames=60, house=1000,
+        rounds=3, steps=100, annotations=20, eval_frames=60, house=1000,
         detector=DetectorConfig(model="yolov5nu.yaml", image_size=320, pretrain_houses=8,
                                 pretrain_frames=20, pretrain_min_objects=1,
                                 pretrain_epochs=30, pretrain_lr=0.01,
-                                retrain_epochs=15, retrain_lr=0.02, retrain_warmup_epochs=0.0,
-                                retrain_nominal_batch=16, batch=16),
+                                retrain_epochs=30, retrain_lr=0.01, retrain_warmup_epochs=0.0,
+                                retrain_nominal_batch=16, retrain_freeze=10, batch=16),
     ),
     # The paper's real-robot budget (R = 5 rounds of 10 recorded trajectories, A = 20, 640 px,
     # YOLOv5m pretrained 100 epochs at lr 0.05): a GPU machine and a replay dataset.

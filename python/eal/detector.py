@@ -77,6 +77,10 @@ class DetectorConfig:
             of 0.1 then dominates them, so the CPU preset turns it off.
         retrain_nominal_batch: ultralytics' ``nbs`` for the adaptation: gradients accumulate
             over ``nbs / batch`` batches (its default: 64).
+        retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
+            ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
+            the backbone: a few dozen frames then refine the head without erasing the
+            features that pretraining learnt (measured in docs/benchmarks.md).
         batch, device, seed: as ultralytics takes them.
     """
 
@@ -93,6 +97,7 @@ class DetectorConfig:
     retrain_lr: float = 0.02
     retrain_warmup_epochs: float = 3.0
     retrain_nominal_batch: int = 64
+    retrain_freeze: int = 0
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -113,6 +118,7 @@ class DetectorConfig:
             ("batch", self.batch >= 1, ">= 1"),
             ("retrain_nominal_batch", self.retrain_nominal_batch >= 1, ">= 1"),
             ("retrain_warmup_epochs", self.retrain_warmup_epochs >= 0, ">= 0"),
+            ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
         ]
         for name, ok, want in checks:
             if not ok:
@@ -256,12 +262,13 @@ class Detector:
         weights = self._train(self.initial_weights, data_yaml, self.config.retrain_epochs,
                               self.config.retrain_lr, tag,
                               warmup_epochs=self.config.retrain_warmup_epochs,
-                              nominal_batch=self.config.retrain_nominal_batch)
+                              nominal_batch=self.config.retrain_nominal_batch,
+                              freeze=self.config.retrain_freeze)
         self.load(weights)
         return weights
 
     def _train(self, init: str | Path, data_yaml: Path, epochs: int, lr: float, tag: str,
-               warmup_epochs: float = 3.0, nominal_batch: int = 64) -> Path:
+               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0) -> Path:
         from ultralytics import YOLO
 
         model = YOLO(str(init))
@@ -279,7 +286,7 @@ class Detector:
             seed=self.config.seed, deterministic=True, project=str(self.workdir / "train"),
             name=tag, exist_ok=True, verbose=False, pretrained=True,
             close_mosaic=max(0, min(10, epochs // 4)), warmup_epochs=warmup_epochs,
-            nbs=nominal_batch,
+            nbs=nominal_batch, freeze=freeze or None,
         )
         trainer = model.trainer
         last = Path(trainer.save_dir) / "weights" / "last.pt"

@@ -221,6 +221,11 @@ class _Checker:
             self.fail(f"{where}: cannot read {path.name} ({err})")
             return None
 
+    def listed_json(self, rel: object, what: str) -> object | None:
+        """The parsed file that ``dataset.json`` lists as ``rel`` (None: a problem noted)."""
+        path = self.path(rel, f"dataset.json: {what} {rel!r}")
+        return None if path is None else self.json(path, str(rel))
+
     def labels(self, value: object, where: str, classes: dict[str, int],
                camera: Camera) -> GroundTruth | None:
         """``[{"class": name, "box": [x0, y0, x1, y1]}, ...]`` in pixels."""
@@ -253,10 +258,7 @@ class _Checker:
 
 def _labelled_set(check: _Checker, name: str, classes: dict[str, int],
                   camera: Camera) -> LabelledFrames | None:
-    path = check.path(name, f"dataset.json: {name!r}")
-    if path is None:
-        return None
-    data = check.json(path, name)
+    data = check.listed_json(name, "labelled set")
     if data is None:
         return None
     if not isinstance(data, dict) or not isinstance(data.get("frames"), list) \
@@ -279,10 +281,7 @@ def _labelled_set(check: _Checker, name: str, classes: dict[str, int],
 
 def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: list[str],
                 camera: Camera, cell_m: float) -> Trajectory | None:
-    path = check.path(rel, f"dataset.json: trajectory {rel!r}")
-    if path is None:
-        return None
-    data = check.json(path, rel)
+    data = check.listed_json(rel, "trajectory")
     if data is None:
         return None
     if not isinstance(data, dict):

@@ -164,13 +164,16 @@ class HouseEnv:
     def ground_truth(self) -> GroundTruth:
         """The labelled objects of the current frame (segmentation pass; occlusion-aware)."""
         self._place_camera()
+        return self._boxes_from_segmentation(self._render_segmentation())
+
+    def _render_segmentation(self) -> np.ndarray:
+        """The segmentation pass from the placed camera: geom ids and object types."""
         self._renderer.enable_segmentation_rendering()
         try:
             self._renderer.update_scene(self._data, camera=self._cam_id)
-            seg = self._renderer.render()
+            return self._renderer.render()
         finally:
             self._renderer.disable_segmentation_rendering()
-        return self._boxes_from_segmentation(seg)
 
     def close(self) -> None:
         renderer, self._renderer = getattr(self, "_renderer", None), None
@@ -233,12 +236,7 @@ class HouseEnv:
             self._place_camera(pose, height)
             self._renderer.update_scene(self._data, camera=self._cam_id)
             rgb = self._renderer.render().copy()
-            self._renderer.enable_segmentation_rendering()
-            try:
-                self._renderer.update_scene(self._data, camera=self._cam_id)
-                seg = self._renderer.render()
-            finally:
-                self._renderer.disable_segmentation_rendering()
+            seg = self._render_segmentation()
         finally:
             self._place_camera()
         self._rgb = None  # the lattice frame is rendered again on the next step
