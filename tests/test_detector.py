@@ -60,7 +60,7 @@ def test_predict_gives_probabilities_per_box(detector):
 def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monkeypatch):
     calls = []
 
-    def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64):
+    def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64, freeze=0):
         calls.append((Path(init), lr, epochs))
         return detector.initial_weights
 
@@ -82,3 +82,35 @@ def test_loading_weights_of_another_class_count_is_an_error(detector, tmp_path):
         other.load(detector.initial_weights)
     with pytest.raises(eal.InputError, match="does not exist"):
         other.load(tmp_path / "missing.pt")
+
+
+@pytest.mark.slow
+def test_a_frozen_backbone_stays_as_pretrained(tmp_path, monkeypatch):
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for _ in range(4)]
+    truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 4
+
+    def backbone_and_head_change(freeze):
+        det = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=2,
+                                      batch=2, retrain_freeze=freeze, retrain_lr=0.05,
+                                      retrain_warmup_epochs=0.0),
+                       ["a", "b", "c"], tmp_path / f"work{freeze}")
+        det.pretrain(lambda root: pytest.fail("no pretraining data is needed"))
+        before = {k: v.float().clone() for k, v in det.detection_model.state_dict().items()}
+        det.retrain(write_yolo_dataset(tmp_path / "ds", frames, truths, ["a", "b", "c"]), "r")
+        after = det.detection_model.state_dict()
+        # The largest change of a layer's weights, relative to their scale.
+        change = {k: float((after[k].float() - before[k]).abs().max() / before[k].abs().max())
+                  for k in before if k.endswith("conv.weight")}
+        backbone = max(v for k, v in change.items() if int(k.split(".")[1]) < 10)
+        head = max(v for k, v in change.items() if int(k.split(".")[1]) >= 10)
+        return backbone, head
+
+    frozen_backbone, frozen_head = backbone_and_head_change(10)
+    free_backbone, _ = backbone_and_head_change(0)
+    # ultralytics saves weights in half precision: a frozen layer moves only by its rounding.
+    assert frozen_backbone < 1e-3 < frozen_head
+    assert free_backbone > 10 * frozen_backbone
+    with pytest.raises(eal.InputError, match="retrain_freeze"):
+        DetectorConfig(retrain_freeze=-1)
