@@ -53,12 +53,15 @@ def test_recorded_dataset_loads_with_the_robot_lattice(tiny):
     lat = ds.lattice
     assert lat.cell_m == 0.15 and lat.yaw_deg == 10.0 and lat.shape[2:] == (36, 3)
     assert lat.heights == ("sit", "crouch", "stand")
+    seen = set()
     for t in ds.trajectories:
         assert t.actions[0] is None and set(t.actions[1:]) <= set(ROBOT_ACTIONS)
+        seen |= set(t.actions[1:])
         assert all(lab is not None for lab in t.labels)
         # Consecutive poses differ by at most one action's worth.
         steps = np.hypot(*np.diff(t.poses[:, :2], axis=0).T)
         assert np.all(steps <= 0.15 + 1e-9)
+    assert {"forward", "rotate_cw", "rotate_ccw"} <= seen
     frame = ds.read_frame(ds.trajectories[0].frames[0])
     assert frame.shape == (128, 128, 3) and frame.dtype == np.uint8
     assert frame.std() > 1  # a rendered view, not a blank image
@@ -96,6 +99,10 @@ BROKEN = [
         0, [{"class": "unicorn", "box": [1, 1, 5, 5]}])), "unknown class 'unicorn'"),
     ("box outside", lambda r: _edit(r, "heldout.json", lambda d: d["labels"].__setitem__(
         0, [{"class": d.get("x", "apple"), "box": [1, 1, 500, 5]}])), "outside"),
+    ("rotation that moves", lambda r: _edit(r, "trajectories/001.json", lambda d: (
+        d["actions"].__setitem__(4, "rotate_cw"),
+        d["poses"][4].update(x=d["poses"][3]["x"] + 0.3, y=d["poses"][3]["y"]))),
+     "the robot moved"),
     ("unknown action", lambda r: _edit(r, "trajectories/003.json",
                                        lambda d: d["actions"].__setitem__(2, "fly")),
      "not one of"),

@@ -280,7 +280,7 @@ def _labelled_set(check: _Checker, name: str, classes: dict[str, int],
 
 
 def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: list[str],
-                camera: Camera, cell_m: float) -> Trajectory | None:
+                camera: Camera, cell_m: float, yaw_step: float) -> Trajectory | None:
     data = check.listed_json(rel, "trajectory")
     if data is None:
         return None
@@ -333,6 +333,15 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
         for k in np.nonzero(jumps > MAX_STEP_CELLS * cell_m)[0]:
             check.fail(f"{rel}: the robot jumps {jumps[k]:.2f} m between steps {k} and {k + 1}"
                        f" (more than {MAX_STEP_CELLS} cells: a bad pose or a missing step)")
+        turns = np.abs((np.diff(arr[:, 2]) + 180.0) % 360.0 - 180.0)
+        for k in range(1, len(arr)):
+            a = actions[k]
+            if a in ("rotate_cw", "rotate_ccw") and jumps[k - 1] > cell_m / 2:
+                check.fail(f"{rel}: action {k} is {a!r} but the robot moved "
+                           f"{jumps[k - 1]:.2f} m (a bad pose?)")
+            elif a in ("forward", "backward", "left", "right") and turns[k - 1] > 2 * yaw_step:
+                check.fail(f"{rel}: action {k} is {a!r} but the heading turned "
+                           f"{turns[k - 1]:.0f} degrees (a bad pose?)")
     gts: list[GroundTruth | None] = [None] * len(frames)
     if isinstance(labels, list):
         for k, lab in enumerate(labels):
@@ -389,8 +398,8 @@ def load_replay(root: str | Path) -> ReplayDataset:
     if not isinstance(rels, list) or not rels:
         check.fail("dataset.json: trajectories must list at least one file")
         rels = []
-    trajectories = [_trajectory(check, r, classes, heights, camera, float(cell_m))
-                    for r in rels]
+    trajectories = [_trajectory(check, r, classes, heights, camera, float(cell_m),
+                                float(yaw_deg)) for r in rels]
     heldout = _labelled_set(check, meta.get("heldout", "heldout.json"), classes, camera)
     pretrain = (_labelled_set(check, meta["pretrain"], classes, camera)
                 if meta.get("pretrain") else None)
@@ -477,6 +486,10 @@ class _Pilot:
             return self._set_height("crouch" if self.height != "crouch" else "stand")
         if roll < 0.16:
             return self._turn(1 if self.rng.random() < 0.5 else -1)
+        if roll < 0.20:  # a sidestep or a step back, where there is room
+            name = ("left", "right", "backward")[int(self.rng.integers(3))]
+            if self._translate(name):
+                return name
         while self.route and math.dist(self.route[0], (self.x, self.y)) < self.cell_m:
             self.route.pop(0)
         if not self.route:
@@ -489,13 +502,20 @@ class _Pilot:
         error = (want - self.yaw + 180) % 360 - 180
         if abs(error) > self.yaw_deg / 2:
             return self._turn(1 if error > 0 else -1)
-        h = math.radians(self.yaw)
-        nx, ny = self.x + self.cell_m * math.sin(h), self.y + self.cell_m * math.cos(h)
-        if not self._is_free(nx, ny):
+        if not self._translate("forward"):
             self.route = []
             return self._turn(1)
-        self.x, self.y = nx, ny
         return "forward"
+
+    def _translate(self, name: str) -> bool:
+        """Moves one cell forward, backward, left or right of the heading, if that is free."""
+        offset = {"forward": 0.0, "right": 90.0, "backward": 180.0, "left": 270.0}[name]
+        h = math.radians(self.yaw + offset)
+        nx, ny = self.x + self.cell_m * math.sin(h), self.y + self.cell_m * math.cos(h)
+        if not self._is_free(nx, ny):
+            return False
+        self.x, self.y = nx, ny
+        return True
 
     def _turn(self, direction: int) -> str:
         self.yaw = (self.yaw + direction * self.yaw_deg) % 360
