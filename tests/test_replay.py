@@ -339,6 +339,10 @@ def test_eal_run_replay_end_to_end(tiny, tmp_path, monkeypatch):
     assert {"trajectory", "step", "state"} <= set(selection["selected"][0])
     assert (out / "plots" / "replay_map.png").exists()
     assert len(list((out / "annotations" / "labels").glob("*.txt"))) == 6
+    from eal.experiments.report import make_report
+
+    report = make_report(tmp_path, tmp_path / "report").read_text()
+    assert "discrepancy / replay" in report
 
 
 @pytest.mark.slow

@@ -53,7 +53,9 @@ def find_runs(root: Path) -> list[RunRecord]:
                 from err
         if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
             continue  # unfinished: left out
-        runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {config['agent']}",
+        # A replay run's "agent" is the trajectory choice, whatever the config's agent says.
+        agent = "replay" if config.get("env") == "replay" else config["agent"]
+        runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
                               config["detector"]["model"], int(config["house"]),
                               int(config["seed"]), metrics["rounds"]))
     return runs
