@@ -112,6 +112,8 @@ const NO_PREDECESSOR: u32 = u32::MAX;
 /// buckets a few times at most. Entries must never cost less than the last one popped.
 struct RadixQueue {
     buckets: Vec<Vec<(u64, Key, u32)>>,
+    /// Bit `b` is set when bucket `b` holds entries (the first one is found in one step).
+    occupied: u128,
     ties: BinaryHeap<Entry>,
     last: u64,
 }
@@ -120,6 +122,7 @@ impl RadixQueue {
     fn new() -> Self {
         RadixQueue {
             buckets: (0..65).map(|_| Vec::new()).collect(),
+            occupied: 0,
             ties: BinaryHeap::new(),
             last: 0,
         }
@@ -133,12 +136,17 @@ impl RadixQueue {
         } else {
             let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
             self.buckets[bucket].push((bits, key, state));
+            self.occupied |= 1 << bucket;
         }
     }
 
     fn pop(&mut self) -> Option<Entry> {
         if self.ties.is_empty() {
-            let index = self.buckets.iter().position(|b| !b.is_empty())?;
+            if self.occupied == 0 {
+                return None;
+            }
+            let index = self.occupied.trailing_zeros() as usize;
+            self.occupied &= !(1 << index);
             let items = std::mem::take(&mut self.buckets[index]);
             self.last = items.iter().map(|item| item.0).min()?;
             for (bits, key, state) in items.iter().copied() {
@@ -147,6 +155,7 @@ impl RadixQueue {
                 } else {
                     let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
                     self.buckets[bucket].push((bits, key, state));
+                    self.occupied |= 1 << bucket;
                 }
             }
             // Give the emptied bucket its allocation back for the next round of pushes.
