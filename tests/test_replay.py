@@ -67,6 +67,24 @@ def test_recorded_dataset_loads_with_the_robot_lattice(tiny):
     assert frame.std() > 1  # a rendered view, not a blank image
 
 
+def test_replay_env_plays_a_trajectory_back(tiny):
+    from eal.envs.replay import ReplayEnv
+
+    ds = load_replay(tiny)
+    env = ReplayEnv(ds)
+    obs = env.reset(2)
+    t = ds.trajectories[2]
+    assert obs.state == ds.lattice.states(t.poses[:1])[0]
+    steps = [env.step() for _ in range(len(t) - 1)]
+    assert env.done and [s.info["action"] for s in steps] == list(t.actions[1:])
+    np.testing.assert_array_equal(steps[-1].observation.rgb, ds.read_frame(t.frames[-1]))
+    assert len(env.ground_truth()) == len(t.labels[-1])
+    with pytest.raises(eal.InputError, match="ended"):
+        env.step()
+    with pytest.raises(eal.InputError, match="out of range"):
+        env.reset(9)
+
+
 def test_robot_lattice_bins_poses():
     lat = RobotLattice(0.15, 10.0, ("sit", "crouch", "stand"), (1.0, 2.0), (10, 20, 36, 3))
     poses = np.array([[1.0, 2.0, 0.0, 0], [1.16, 2.31, 95.0, 2], [1.0, 2.0, 355.0, 1]])

@@ -43,8 +43,11 @@ def plot_run(loop: ActiveLearningRounds, out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
 
-    written.append(out / ("house_map.png" if hasattr(loop, "env") else "replay_map.png"))
-    fig = _house_map(plt, loop) if hasattr(loop, "env") else _replay_map(plt, loop)
+    from eal.loop import RoundLoop
+
+    walked = isinstance(loop, RoundLoop)
+    written.append(out / ("house_map.png" if walked else "replay_map.png"))
+    fig = _house_map(plt, loop) if walked else _replay_map(plt, loop)
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
 

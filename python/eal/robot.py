@@ -22,7 +22,7 @@ from eal.config import RunConfig
 from eal.detections import Detections
 from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
-from eal.envs.replay import ReplayDataset, load_replay
+from eal.envs.replay import ReplayDataset, ReplayEnv, load_replay
 from eal.errors import InputError
 from eal.loop import ActiveLearningRounds
 from eal.overlap import homography_regions
@@ -52,6 +52,7 @@ class ReplayLoop(ActiveLearningRounds):
         super().__init__(config, detector, eval_frames, eval_truths, out, oracle=oracle,
                          progress=progress)
         self.dataset = dataset
+        self.env = ReplayEnv(dataset)
         self.lattice = dataset.lattice
         self.agent_rng = np.random.default_rng([config.seed, 0xA6E])
         self.surrogate = FeatureForest(config.surrogate, seed=int(self.agent_rng.integers(2**31)),
@@ -102,12 +103,13 @@ class ReplayLoop(ActiveLearningRounds):
     def _append(self, t: int, predict: bool, overlaps: bool = True) -> None:
         """Replays trajectory ``t`` into the buffer (frames read from disk)."""
         trajectory = self.dataset.trajectories[t]
-        states = self.lattice.states(trajectory.poses)
         first = len(self.buffer)
-        for k, path in enumerate(trajectory.frames):
-            rgb = self.dataset.read_frame(path)
-            pred = self.detector.predict([rgb])[0] if predict else Detections.empty()
-            self.buffer.add(rgb, int(states[k]), pred, key=(t, k))
+        obs = self.env.reset(t)
+        for k in range(len(trajectory)):
+            if k:
+                obs = self.env.step().observation
+            pred = self.detector.predict([obs.rgb])[0] if predict else Detections.empty()
+            self.buffer.add(obs.rgb, obs.state, pred, key=(t, k))
             self.frame_refs.append((t, k))
         self.chosen.append(t)
         if overlaps:
