@@ -402,3 +402,13 @@ def test_eal_record_makes_a_loadable_dataset(tmp_path):
         record_house_dataset(out, trajectories=1, steps=2, heldout=1, pretrain=0)
     with pytest.raises(eal.InputError, match="steps must be"):
         record_house_dataset(tmp_path / "other", steps=1)
+
+
+def test_the_cpu_replay_config_loads():
+    from eal.config import PRESETS, load_config
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "replay-cpu.toml"
+    config = load_config("robot", path)
+    assert config.env == "replay" and config.trajectories == 3 and config.rounds == 3
+    assert config.detector.device == "cpu" and config.detector.retrain_freeze == 10
+    assert PRESETS["robot"].trajectories == 10 and PRESETS["robot"].rounds == 5
