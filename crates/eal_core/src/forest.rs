@@ -10,8 +10,9 @@
 //!   pitches) gets one bin per value, so the search is then exact, with thresholds halfway
 //!   between consecutive values as scikit-learn places them.
 //! - [`Forest::predict_grid`] evaluates the forest over a whole product grid (the lattice)
-//!   without visiting states one by one: each tree is descended once with a set of allowed
-//!   coordinates per axis, and each leaf fills the box of states it owns.
+//!   without visiting states one by one: each tree is descended once per 64 combinations of
+//!   the small axes, keeping a rectangle of the large ones, and each leaf updates the boxes of
+//!   states it owns (see `GridEvaluator`).
 //!
 //! Every tree draws from its own SplitMix64 stream, derived from the seed and the tree's index,
 //! so a seed gives the same forest on any number of threads.
@@ -694,7 +695,8 @@ impl Forest {
     /// Mean and standard deviation across trees at every point of a product grid, in
     /// row-major order of `shape`; feature `f` of the point at coordinates `c` is
     /// `features[f].values[c[features[f].axis]]`. Equal to [`Forest::predict`] on the
-    /// grid's rows, at a cost of one descent per tree and one write per point and tree.
+    /// grid's rows, at a cost of one descent per tree (per 64 combinations of the small axes)
+    /// and one update per point and tree.
     pub fn predict_grid(&self, shape: &[usize], features: &[GridFeature<'_>]) -> Result<MeanStd> {
         if features.len() != self.n_features {
             return Err(EalError::invalid(
@@ -795,10 +797,10 @@ impl Moments {
 /// Evaluates trees over a product grid. Up to two "plane" axes, the largest ones whose
 /// features are all monotone in the coordinate (a house's rows and columns), keep a
 /// rectangle of allowed coordinates, since a threshold on a monotone feature cuts an interval
-/// into two intervals; every combination of the other axes (yaw, pitch) is descended on its
-/// own, so splits on their features take one branch. A leaf then adds its value to a
-/// rectangle of one plane: contiguous writes, each point and tree once, in tree order (so
-/// the sums equal [`Forest::predict`]'s, bit for bit).
+/// into two intervals; the combinations of the other axes (yaw, pitch) travel as a bit mask,
+/// which a split on their features divides. A leaf then updates a rectangle of the plane of
+/// each combination left in its mask: contiguous writes, each point and tree once, in tree
+/// order (so the moments equal [`Forest::predict`]'s, bit for bit).
 struct GridEvaluator<'a> {
     shape: &'a [usize],
     features: &'a [GridFeature<'a>],
