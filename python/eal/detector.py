@@ -23,7 +23,7 @@ import numpy as np
 
 from eal._compat import hide_triton_without_gpu
 from eal.detections import Detections
-from eal.envs.protocol import GroundTruth
+from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
 
 __all__ = ["Detector", "DetectorConfig", "cache_dir", "prepare_ultralytics", "write_yolo_dataset"]
@@ -320,10 +320,7 @@ class Detector:
             chunk = frames[start:start + batch]
             scales, tensors = [], []
             for rgb in chunk:
-                rgb = np.asarray(rgb)
-                if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-                    raise InputError(f"predict: expected uint8 (H, W, 3) frames, got "
-                                     f"{rgb.dtype} {rgb.shape}")
+                rgb = as_rgb(rgb, "predict")
                 h, w = rgb.shape[:2]
                 scales.append((w / size, h / size))
                 if (h, w) != (size, size):

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eal.envs.protocol import GroundTruth
+from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
 from eal.evaluation import iou_matrix
 from eal.store import write_json
@@ -93,10 +93,7 @@ class OwlOracle:
 
         out = []
         for rgb in frames:
-            rgb = np.asarray(rgb)
-            if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-                raise InputError(f"owl: expected uint8 (H, W, 3) frames, got {rgb.dtype} "
-                                 f"{rgb.shape}")
+            rgb = as_rgb(rgb, "owl")
             h, w = rgb.shape[:2]
             inputs = self.processor(text=[self.queries], images=[rgb], return_tensors="pt",
                                     padding="max_length", truncation=True,

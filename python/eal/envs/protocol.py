@@ -15,7 +15,8 @@ import numpy as np
 from eal._eal import Lattice
 from eal.overlap import Camera
 
-__all__ = ["Environment", "GroundTruth", "Observation", "StepResult", "random_reachable_state"]
+__all__ = ["Environment", "GroundTruth", "Observation", "StepResult", "as_rgb",
+           "random_reachable_state"]
 
 
 @dataclass(frozen=True)
@@ -24,6 +25,18 @@ class Observation:
 
     rgb: np.ndarray
     state: int
+
+
+def as_rgb(frame: object, where: str) -> np.ndarray:
+    """``frame`` as a uint8 ``(H, W, 3)`` RGB array, or an :class:`eal.InputError` naming
+    ``where`` and what arrived."""
+    from eal.errors import InputError
+
+    rgb = np.asarray(frame)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(f"{where}: expected uint8 (H, W, 3) frames, got {rgb.dtype} "
+                         f"{rgb.shape}")
+    return rgb
 
 
 @dataclass(frozen=True)
