@@ -114,3 +114,21 @@ def test_a_frozen_backbone_stays_as_pretrained(tmp_path, monkeypatch):
     assert free_backbone > 10 * frozen_backbone
     with pytest.raises(eal.InputError, match="retrain_freeze"):
         DetectorConfig(retrain_freeze=-1)
+
+
+@pytest.mark.slow
+def test_training_skips_ultralytics_validation(tmp_path, monkeypatch):
+    from ultralytics.models.yolo.detect import DetectionValidator
+
+    def refuse(self, *args, **kwargs):
+        raise AssertionError("ultralytics' validator ran")
+
+    monkeypatch.setattr(DetectionValidator, "__call__", refuse)
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    det = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=2),
+                   ["a", "b"], tmp_path / "work")
+    det.pretrain(lambda root: pytest.fail("no pretraining data is needed"))
+    frames = [np.full((64, 64, 3), 90, np.uint8)] * 2
+    truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 2
+    weights = det.retrain(write_yolo_dataset(tmp_path / "ds", frames, truths, ["a", "b"]), "r")
+    assert weights.name == "last.pt" and weights.exists()

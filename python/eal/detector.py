@@ -166,6 +166,32 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
     return data
 
 
+class _SkippedValidation:
+    """Stands in for ultralytics' validator during eal's trainings.
+
+    ultralytics validates at the last epoch and once more after training even with
+    ``val=False``, on the dataset's ``val`` split, which eal points at the training images:
+    two passes that pick nothing (eal keeps ``last.pt`` and evaluates on its own held-out
+    set) and cost seconds per retrain on a CPU. Every other attribute is the real one's.
+    """
+
+    def __init__(self, real) -> None:
+        object.__setattr__(self, "_real", real)
+
+    def __getattr__(self, name: str):
+        return getattr(self._real, name)
+
+    def __setattr__(self, name: str, value) -> None:
+        setattr(self._real, name, value)
+
+    def __call__(self, trainer=None, model=None) -> dict:
+        return {"fitness": 0.0}
+
+
+def _skip_validation(trainer) -> None:
+    trainer.validator = _SkippedValidation(trainer.validator)
+
+
 class Detector:
     """A YOLO detector with the paper's training protocol.
 
@@ -272,6 +298,7 @@ class Detector:
         from ultralytics import YOLO
 
         model = YOLO(str(init))
+        model.add_callback("on_pretrain_routine_end", _skip_validation)
         if self.progress is not None:
             report = self.progress
 
