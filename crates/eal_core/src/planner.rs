@@ -210,17 +210,15 @@ pub fn plan(
     ]
     .map(|a| (a, a.move_offset_eighths().unwrap_or(0)));
 
-    let mut key = vec![
-        Key {
-            cost: f64::INFINITY,
-            steps: u32::MAX,
-            neg_ucb_sum: 0.0,
-        };
-        n
-    ];
+    // Labels in separate arrays: relaxing an edge reads only the neighbour's settled bit and
+    // cost (the search is bound by these loads); steps and UCB sums are read on cost ties.
+    let mut cost = vec![f64::INFINITY; n];
+    let mut steps = vec![u32::MAX; n];
+    let mut neg_ucb_sum = vec![0.0f64; n];
     let mut predecessor = vec![NO_PREDECESSOR; n];
     let mut via = vec![0u8; n];
-    let mut settled = vec![false; n];
+    let mut settled = vec![0u64; n.div_ceil(64)];
+    let is_settled = |settled: &[u64], s: usize| settled[s >> 6] & (1 << (s & 63)) != 0;
     // Candidates still unsettled: the search stops once every one is settled.
     let mut wanted = vec![false; n];
     let mut remaining = 0usize;
@@ -234,18 +232,22 @@ pub fn plan(
     // A lazy queue: a state is pushed again when its label improves; stale entries are
     // skipped when popped.
     let mut heap = RadixQueue::new();
-    key[start] = Key {
-        cost: 0.0,
-        steps: 0,
-        neg_ucb_sum: 0.0,
-    };
-    heap.push(key[start], start as u32);
+    cost[start] = 0.0;
+    steps[start] = 0;
+    heap.push(
+        Key {
+            cost: 0.0,
+            steps: 0,
+            neg_ucb_sum: 0.0,
+        },
+        start as u32,
+    );
     while let Some(Entry { key: k, state }) = heap.pop() {
         let s = state as usize;
-        if settled[s] {
+        if is_settled(&settled, s) {
             continue;
         }
-        settled[s] = true;
+        settled[s >> 6] |= 1 << (s & 63);
         if wanted[s] {
             remaining -= 1;
             if remaining == 0 {
@@ -257,20 +259,35 @@ pub fn plan(
         let yaw = within / n_pitch;
         let pitch = within - yaw * n_pitch;
         let mut relax = |next: usize, action: Action| {
-            if settled[next] {
+            if is_settled(&settled, next) {
                 return;
             }
+            let entering = k.cost + weight[next];
+            if entering > cost[next] {
+                return; // the common case: decided by the cost alone, UCB not loaded
+            }
             let candidate = Key {
-                cost: k.cost + weight[next],
+                cost: entering,
                 steps: k.steps + 1,
                 neg_ucb_sum: k.neg_ucb_sum - ucb[next],
             };
-            if candidate.cmp(&key[next]) == Ordering::Less {
-                key[next] = candidate;
-                predecessor[next] = state;
-                via[next] = action.id();
-                heap.push(candidate, next as u32);
+            if entering == cost[next] {
+                // Equal costs: the rest of the key (fewer steps, then more UCB) decides.
+                let current = Key {
+                    cost: entering,
+                    steps: steps[next],
+                    neg_ucb_sum: neg_ucb_sum[next],
+                };
+                if candidate.cmp(&current) != Ordering::Less {
+                    return;
+                }
             }
+            cost[next] = candidate.cost;
+            steps[next] = candidate.steps;
+            neg_ucb_sum[next] = candidate.neg_ucb_sum;
+            predecessor[next] = state;
+            via[next] = action.id();
+            heap.push(candidate, next as u32);
         };
         // In action-id order, as Lattice::step would enumerate them.
         let mask = move_masks[cell];
@@ -303,10 +320,10 @@ pub fn plan(
     let alpha: Vec<f64> = candidates
         .iter()
         .map(|&c| {
-            if c == start || !settled[c] {
+            if c == start || !is_settled(&settled, c) {
                 f64::NEG_INFINITY
             } else {
-                -key[c].neg_ucb_sum / key[c].steps as f64
+                -neg_ucb_sum[c] / steps[c] as f64
             }
         })
         .collect();
@@ -323,7 +340,7 @@ pub fn plan(
         )));
     };
     let destination = candidates[best];
-    let mut path = Vec::with_capacity(key[destination].steps as usize);
+    let mut path = Vec::with_capacity(steps[destination] as usize);
     let mut actions = Vec::with_capacity(path.capacity());
     let mut s = destination;
     while s != start {
@@ -338,7 +355,7 @@ pub fn plan(
         path,
         actions,
         alpha,
-        cost: key[destination].cost,
+        cost: cost[destination],
         candidates,
     })
 }
