@@ -12,9 +12,8 @@ __all__ = ["main"]
 
 
 def _run(args: argparse.Namespace) -> int:
-    from eal.config import load_config
     from eal.oracle import ReviewPending
-    from eal.run import resume, run
+    from eal.run import resume
 
     try:
         if args.resume is not None:
@@ -22,13 +21,16 @@ def _run(args: argparse.Namespace) -> int:
             print(f"mAP50: round 0 {metrics[0]['map50']:.4f} -> round "
                   f"{metrics[-1]['round']} {metrics[-1]['map50']:.4f}")
             return 0
-        return _start(args, load_config, run)
+        return _start(args)
     except ReviewPending as pending:
         print(f"paused: {pending}", file=sys.stderr)
         return 3
 
 
-def _start(args: argparse.Namespace, load_config, run) -> int:
+def _start(args: argparse.Namespace) -> int:
+    from eal.config import load_config
+    from eal.run import run
+
     overrides = {"score": args.score, "agent": args.agent, "house": args.house,
                  "seed": args.seed, "surrogate": args.surrogate, "env": args.env,
                  "data": args.data, "oracle": args.oracle, "owl_weights": args.owl_weights,

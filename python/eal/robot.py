@@ -196,7 +196,7 @@ def _pretraining(dataset: ReplayDataset):
 def run_replay(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
                resume: bool = False) -> list[dict]:
     """Runs ``config`` on the replay dataset ``config.data`` into ``out`` (see :func:`eal.run`)."""
-    from eal.run import make_oracle
+    from eal.run import run_rounds
 
     if config.data is None:
         raise InputError("replay: no dataset (--data DIR)")
@@ -204,10 +204,10 @@ def run_replay(config: RunConfig, out: Path, progress: Callable[[str], None] = p
     out = Path(out)
     started = time.perf_counter()
     det_cfg = config.detector
-    if dataset.pretrain is None and det_cfg.pretrain_epochs > 0 and \
-            not det_cfg.model.endswith(".pt"):
-        progress("replay: the dataset has no pretraining split; the detector starts untrained")
     if dataset.pretrain is None:  # nothing to pretrain on: the yaml's untrained model or the .pt
+        if det_cfg.pretrain_epochs > 0 and not det_cfg.model.endswith(".pt"):
+            progress("replay: the dataset has no pretraining split; the detector starts "
+                     "untrained")
         det_cfg = replace(det_cfg, pretrain_epochs=0)
     detector = Detector(det_cfg, dataset.class_names, out / "detector", progress=progress)
     detector.pretrain(_pretraining(dataset), progress)
@@ -215,13 +215,6 @@ def run_replay(config: RunConfig, out: Path, progress: Callable[[str], None] = p
     eval_frames = dataset.read_frames(dataset.heldout.frames)
     loop = ReplayLoop(config, dataset, detector, eval_frames, list(dataset.heldout.labels), out,
                       progress=progress)
-    loop.oracle = make_oracle(config, dataset.class_names, loop, out) or loop.oracle
-    metrics = loop.run(resume=resume)
-    try:
-        from eal.plots import plot_run
-
-        plot_run(loop, out / "plots")
-    except ImportError:
-        progress("matplotlib is not installed: no plots")
+    metrics = run_rounds(loop, out, progress, resume)
     progress(f"done in {time.perf_counter() - started:.0f} s: {out}")
     return metrics

@@ -21,7 +21,7 @@ from eal.errors import InputError
 from eal.loop import RoundLoop
 from eal.store import write_json
 
-__all__ = ["make_oracle", "pretraining_dataset", "resume", "run"]
+__all__ = ["pretraining_dataset", "resume", "run", "run_rounds"]
 
 
 def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
@@ -55,16 +55,27 @@ def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, see
     return make
 
 
-def make_oracle(config: RunConfig, class_names: list[str], loop, out: Path):
-    """The configured oracle for ``loop``, or None for the loop's own ground truth: OWLv2
-    proposals (``oracle = "owl"``), corrected by a person when ``review`` is set."""
-    if config.oracle != "owl":
-        return None
-    from eal.oracle import OwlOracle, ReviewOracle
+def run_rounds(loop, out: Path, progress: Callable[[str], None], resume: bool) -> list[dict]:
+    """Runs a round loop (either path) with the configured oracle, then draws its plots.
 
-    owl = OwlOracle(config.owl_weights, class_names, device=config.detector.device)
-    return ReviewOracle(owl, lambda f: loop.buffer.frames[f], class_names, Path(out) / "review",
-                        review=config.review)
+    ``oracle = "owl"`` replaces the loop's own ground truth by OWLv2 proposals, corrected by
+    a person when ``review`` is set."""
+    config = loop.config
+    if config.oracle == "owl":
+        from eal.oracle import OwlOracle, ReviewOracle
+
+        names = loop.detector.class_names
+        owl = OwlOracle(config.owl_weights, names, device=config.detector.device)
+        loop.oracle = ReviewOracle(owl, lambda f: loop.buffer.frames[f], names,
+                                   Path(out) / "review", review=config.review)
+    metrics = loop.run(resume=resume)
+    try:
+        from eal.plots import plot_run
+
+        plot_run(loop, Path(out) / "plots")
+    except ImportError:  # matplotlib is optional
+        progress("matplotlib is not installed: no plots")
+    return metrics
 
 
 def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
@@ -97,14 +108,7 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
     with suite_env(config.house, image_size=det_cfg.image_size) as env:
         loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
                          progress=progress)
-        loop.oracle = make_oracle(config, detector.class_names, loop, out) or loop.oracle
-        metrics = loop.run(resume=resume)
-        try:
-            from eal.plots import plot_run
-
-            plot_run(loop, out / "plots")
-        except ImportError:  # matplotlib is optional
-            progress("matplotlib is not installed: no plots")
+        metrics = run_rounds(loop, out, progress, resume)
     progress(f"done in {time.perf_counter() - started:.0f} s: {out}")
     return metrics
 

@@ -123,9 +123,6 @@ class ForestSurrogate:
     def fit(self, states: Sequence[int], values: Sequence[float]) -> None:
         """Fits on the visited ``states`` (flat) and their scores (float, same length)."""
         states = np.asarray(states, np.int64).reshape(-1)
-        values = np.asarray(values, np.float64).reshape(-1)
-        if len(states) != len(values):
-            raise InputError(f"surrogate: {len(states)} states for {len(values)} values")
         self._fitted.fit(state_features(self.lattice, states), values)
 
     @property
@@ -148,11 +145,7 @@ class ForestSurrogate:
 
     def ucb(self) -> np.ndarray:
         """float64 ``(H, W, n_yaw, n_pitch)``: mu + kappa sigma on reachable states, 0 elsewhere."""
+        mu, sigma = self.mean_std()
         out = np.zeros(self.lattice.n_states)
-        if isinstance(self._forest, Forest):
-            mu, sigma = self._grid()
-            out[self._reachable] = (mu + self.kappa * sigma).reshape(-1)[self._reachable]
-        else:
-            mu, sigma = self.mean_std()
-            out[self._reachable] = mu + self.kappa * sigma
+        out[self._reachable] = mu + self.kappa * sigma
         return out.reshape(self.lattice.shape)

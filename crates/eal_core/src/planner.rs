@@ -149,14 +149,9 @@ impl RadixQueue {
             self.occupied &= !(1 << index);
             let items = std::mem::take(&mut self.buckets[index]);
             self.last = items.iter().map(|item| item.0).min()?;
-            for (bits, key, state) in items.iter().copied() {
-                if bits == self.last {
-                    self.ties.push(Entry { key, state });
-                } else {
-                    let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
-                    self.buckets[bucket].push((bits, key, state));
-                    self.occupied |= 1 << bucket;
-                }
+            // Against the new minimum every entry lands in a lower bucket or among the ties.
+            for &(_, key, state) in &items {
+                self.push(key, state);
             }
             // Give the emptied bucket its allocation back for the next round of pushes.
             let mut spare = items;

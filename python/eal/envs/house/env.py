@@ -225,25 +225,20 @@ class HouseEnv:
              camera_height: float | None = None) -> tuple[np.ndarray, GroundTruth]:
         """The RGB frame and labels seen from a free camera pose (metres, degrees as
         :meth:`pose` gives them), off the lattice: what the replay recorder films. The
-        lattice state is not changed; the next step or teleport renders from it again."""
+        lattice state and its frame are not changed (every render places the camera first)."""
         pose = (float(x), float(y), float(heading_deg), float(horizon_deg))
         if not all(math.isfinite(v) for v in pose):
             raise InputError(f"view: the pose must be finite, got {pose}")
         height = self.camera_height if camera_height is None else float(camera_height)
         if not 0.1 <= height <= 2.4:
             raise InputError(f"view: camera_height must be in 0.1..2.4 m, got {height}")
-        try:
-            self._place_camera(pose, height)
-            self._renderer.update_scene(self._data, camera=self._cam_id)
-            rgb = self._renderer.render().copy()
-            seg = self._render_segmentation()
-        finally:
-            self._place_camera()
-        self._rgb = None  # the lattice frame is rendered again on the next step
-        return rgb, self._boxes_from_segmentation(seg)
+        rgb = self._render_rgb(pose, height)
+        return rgb, self._boxes_from_segmentation(self._render_segmentation())
 
-    def _render_rgb(self) -> np.ndarray:
-        self._place_camera()
+    def _render_rgb(self, pose: tuple[float, float, float, float] | None = None,
+                    height: float | None = None) -> np.ndarray:
+        """The RGB frame of the lattice state, or of ``pose`` at ``height``."""
+        self._place_camera(pose, height)
         self._renderer.update_scene(self._data, camera=self._cam_id)
         return self._renderer.render().copy()
 
