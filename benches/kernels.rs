@@ -69,6 +69,11 @@ fn bench_plan(c: &mut Criterion) {
     c.bench_function("plan/80x80x8x4/all", |b| {
         b.iter(|| plan(&lattice, &ucb, &visited, start, Candidates::All).unwrap())
     });
+    // Equal costs everywhere (every state costs 1/2): the tie-heaviest input.
+    let constant = vec![1.0; lattice.n_states()];
+    c.bench_function("plan/80x80x8x4/constant ucb", |b| {
+        b.iter(|| plan(&lattice, &constant, &visited, start, Candidates::All).unwrap())
+    });
 }
 
 fn bench_discrepancy(c: &mut Criterion) {

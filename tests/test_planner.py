@@ -221,7 +221,8 @@ def test_step_of_an_illegal_action_stays_and_bad_action_raises():
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32))
 def test_plan_with_arbitrary_floats_matches_reference_costs(seed):
-    """Non-dyadic UCB values: costs and acquisition values agree to rounding."""
+    """Non-dyadic UCB values: the search settles states in the reference's order and adds in
+    the same order, so costs and acquisition values agree to the bit even with rounding."""
     rng = np.random.default_rng(seed)
     h, w = rng.integers(2, 7, size=2)
     reachable = rng.random((h, w)) > 0.25
@@ -235,6 +236,6 @@ def test_plan_with_arbitrary_floats_matches_reference_costs(seed):
         return
     cand = [tuple(int(v) for v in c) for c in p.candidates]
     alpha, keys = reference.plan(reachable, 8, 2, ucb, visited, (0, 0, 0, 0), cand)
-    np.testing.assert_allclose(p.alpha, alpha, rtol=1e-9, atol=1e-12)
-    assert p.cost == pytest.approx(keys[p.destination][0], rel=1e-12, abs=1e-12)
-    assert len(p.path) == keys[p.destination][1]
+    np.testing.assert_array_equal(p.alpha, alpha)
+    assert path_key(lattice, ucb, visited, reachable, (0, 0, 0, 0), p) == keys[p.destination]
+    assert p.cost == keys[p.destination][0]

@@ -167,6 +167,9 @@ def plan(
     Raises:
         InputError: bad shapes, dtypes, values or states.
         PlanningError: no candidate is reachable.
+
+    The search runs without the GIL in scratch memory kept per thread between calls (about
+    36 bytes per lattice state, for the largest lattice planned on in that thread).
     """
 
 def discrepancy(

@@ -6,9 +6,23 @@
 //! `ucb` min-max normalised over the reachable states. The acquisition value of a candidate is
 //! the mean `ucb` along its path (start excluded, destination included), and the plan goes to
 //! the candidate of highest value (ties: lowest candidate position).
+//!
+//! The search is exact Dijkstra: states settle in `(cost, steps, -sum ucb, index)` order, the
+//! order of the plain-Python reference, so paths and values agree with it to the bit. What
+//! makes it fast is specific to this graph:
+//!
+//! - Entering costs lie in `[0, 1]`, so a ring of cost buckets with only the current bucket
+//!   heap-ordered is a monotone priority queue whose pushes are two stores ([`Search`]).
+//! - An entering cost depends on the entered state only, so the first label a state gets is
+//!   almost always final: each state is queued about once, without decrease-key.
+//! - A state's entering cost and whole label fit one 32-byte record ([`Label`]): relaxing an
+//!   edge loads one cache line, which is what the search waits on at house sizes.
+//! - Expanding a state is two table lookups by its cell and its yaw and pitch ([`Expansion`]).
+//!
+//! The per-state memory lives in a per-thread [`Workspace`] reused from plan to plan, so a
+//! decision does not allocate and page-fault its few megabytes again.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::cell::RefCell;
 
 use crate::error::{EalError, Result};
 use crate::lattice::{Action, Lattice};
@@ -43,124 +57,418 @@ pub struct Plan {
     pub cost: f64,
 }
 
-/// A Dijkstra label: the lexicographic key of the best path found so far.
+/// One state's entering cost and Dijkstra label, in one 32-byte record.
 #[derive(Debug, Clone, Copy)]
-struct Key {
+#[repr(C, align(32))]
+struct Label {
+    /// `w(s)`, the cost of entering this state.
+    weight: f64,
+    /// The best path found so far: its cost (infinite while undiscovered), ...
     cost: f64,
-    steps: u32,
+    /// ... minus its UCB sum, ...
     neg_ucb_sum: f64,
+    /// ... its length, ...
+    steps: u32,
+    /// ... and the state it comes from.
+    predecessor: u32,
 }
 
-impl Key {
-    /// Lexicographic order. Every value is finite (validated UCB, non-negative weights), so
-    /// plain float comparisons are exact here and much cheaper than `total_cmp` in the heap.
-    #[inline]
-    fn cmp(&self, other: &Key) -> Ordering {
-        if self.cost < other.cost {
-            return Ordering::Less;
-        }
-        if self.cost > other.cost {
-            return Ordering::Greater;
-        }
-        match self.steps.cmp(&other.steps) {
-            Ordering::Equal => {}
-            unequal => return unequal,
-        }
-        if self.neg_ucb_sum < other.neg_ucb_sum {
-            Ordering::Less
-        } else if self.neg_ucb_sum > other.neg_ucb_sum {
-            Ordering::Greater
-        } else {
-            Ordering::Equal
-        }
-    }
-}
-
-/// A heap entry ordered so that `BinaryHeap` (a max-heap) pops the smallest key, then the
-/// smallest state index: the search order, and so the path among equal keys, is deterministic.
+/// A queue entry: the full lexicographic key of a label when it was pushed, and its state.
+///
+/// The entry carries its whole key so that its order never changes while it waits, even when
+/// the state's label improves meanwhile (the old entry is then recognised as stale on pop).
+#[derive(Debug, Clone, Copy)]
 struct Entry {
-    key: Key,
+    cost: f64,
+    neg_ucb_sum: f64,
+    steps: u32,
     state: u32,
 }
 
-impl PartialEq for Entry {
-    fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
-    }
-}
-impl Eq for Entry {}
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Entry {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .key
-            .cmp(&self.key)
-            .then_with(|| other.state.cmp(&self.state))
+impl Entry {
+    /// `(cost, steps, -sum ucb, state)` in lexicographic order. Every value is finite
+    /// (validated UCB, non-negative weights), so plain float comparisons are exact.
+    #[inline]
+    fn precedes(&self, other: &Entry) -> bool {
+        if self.cost != other.cost {
+            return self.cost < other.cost;
+        }
+        if self.steps != other.steps {
+            return self.steps < other.steps;
+        }
+        if self.neg_ucb_sum != other.neg_ucb_sum {
+            return self.neg_ucb_sum < other.neg_ucb_sum;
+        }
+        self.state < other.state
     }
 }
 
-const NO_PREDECESSOR: u32 = u32::MAX;
+/// log2 of the number of cost buckets per unit of cost.
+const BUCKETS_PER_UNIT_LOG2: u32 = 14;
+/// Ring slots: a push lands at most `2^k + 1` buckets after the current one (costs <= 1).
+const SLOTS: usize = 2 << BUCKETS_PER_UNIT_LOG2;
+/// `next` of the last state of a bucket list, and the head of an empty one.
+const END: u32 = u32::MAX;
 
-/// A monotone priority queue for Dijkstra: a radix heap on the bits of the path cost (for
-/// non-negative finite doubles the bit pattern orders like the value), plus a binary heap for
-/// the entries whose cost equals the last one popped, which it orders by the rest of the key
-/// (steps, then UCB, then state). Pushes cost no comparison; each entry moves down the radix
-/// buckets a few times at most. Entries must never cost less than the last one popped.
-struct RadixQueue {
-    buckets: Vec<Vec<(u64, Key, u32)>>,
-    /// Bit `b` is set when bucket `b` holds entries (the first one is found in one step).
-    occupied: u128,
-    ties: BinaryHeap<Entry>,
-    last: u64,
+/// The bucket of a path cost: `floor(cost * 2^k)`; scaling by a power of two is exact and
+/// truncation is monotone in the cost.
+#[inline]
+fn bucket_of(cost: f64) -> u64 {
+    (cost * (1u64 << BUCKETS_PER_UNIT_LOG2) as f64) as u64
 }
 
-impl RadixQueue {
-    fn new() -> Self {
-        RadixQueue {
-            buckets: (0..65).map(|_| Vec::new()).collect(),
-            occupied: 0,
-            ties: BinaryHeap::new(),
-            last: 0,
+/// The search's memory, kept per thread and reused by the next plan: it grows to the largest
+/// lattice planned on (about 36 bytes per state) and is reset in one pass per plan.
+#[derive(Default)]
+struct Workspace {
+    labels: Vec<Label>,
+    /// Per state the next one in its bucket list; meaningful only while the state is listed.
+    next: Vec<u32>,
+    /// Bit `s` is set while candidate `s` is not yet settled (unused with every candidate).
+    wanted: Vec<u64>,
+    /// Per ring slot the first state of its bucket list.
+    head: Vec<u32>,
+    /// Bit `b` is set when ring slot `b` holds states.
+    occupied: Vec<u64>,
+    /// The current bucket as a binary min-heap.
+    heap: Vec<Entry>,
+}
+
+thread_local! {
+    static WORKSPACE: RefCell<Workspace> = RefCell::new(Workspace::default());
+}
+
+impl Workspace {
+    /// Readies the memory for a lattice of `n` states; `labels` is left empty to be filled.
+    fn reset(&mut self, n: usize) {
+        self.labels.clear();
+        self.labels.reserve(n);
+        // `next` is only read for listed states, which this plan wrote first.
+        self.next.resize(n, END);
+        let words = n.div_ceil(64);
+        self.wanted.clear();
+        self.wanted.resize(words, 0);
+        self.head.clear();
+        self.head.resize(SLOTS, END);
+        self.occupied.clear();
+        self.occupied.resize(SLOTS / 64, 0);
+        self.heap.clear();
+    }
+}
+
+fn set_bit(bits: &mut [u64], i: usize) {
+    bits[i / 64] |= 1 << (i % 64);
+}
+
+#[inline]
+fn bit(bits: &[u64], i: usize) -> bool {
+    bits[i / 64] & (1 << (i % 64)) != 0
+}
+
+/// Dijkstra over the lattice: the labels and a monotone bucket queue, in a [`Workspace`].
+///
+/// The queue bins states by [`bucket_of`] their cost into a ring of buckets, each an intrusive
+/// list threaded through `next`, and orders exactly only the current bucket, as a small binary
+/// heap of full keys. Entering costs are at most 1 and never negative, so every push lands in
+/// the current bucket or one of the next `2^k + 1`, and is never below the last pop.
+struct Search<'a> {
+    ws: &'a mut Workspace,
+    ucb: &'a [f64],
+    /// Absolute index of the current bucket; its entries are in `ws.heap`.
+    current: u64,
+}
+
+impl Search<'_> {
+    #[inline]
+    fn entry(&self, state: usize) -> Entry {
+        let label = &self.ws.labels[state];
+        Entry {
+            cost: label.cost,
+            neg_ucb_sum: label.neg_ucb_sum,
+            steps: label.steps,
+            state: state as u32,
+        }
+    }
+
+    /// Whether `e` is still the label of its state (an improved state leaves stale entries).
+    #[inline]
+    fn is_current(&self, e: &Entry) -> bool {
+        let label = &self.ws.labels[e.state as usize];
+        e.cost == label.cost && e.steps == label.steps && e.neg_ucb_sum == label.neg_ucb_sum
+    }
+
+    /// Offers the path `e` then one action into `next`; keeps it when it improves the label.
+    #[inline(always)]
+    fn relax(&mut self, e: &Entry, next: usize) {
+        let label = self.ws.labels[next];
+        let entering = e.cost + label.weight;
+        if entering > label.cost {
+            return;
+        }
+        let candidate = Entry {
+            cost: entering,
+            neg_ucb_sum: e.neg_ucb_sum - self.ucb[next],
+            steps: e.steps + 1,
+            state: next as u32,
+        };
+        // Equal costs: the rest of the key (fewer steps, then more UCB) decides; on a full
+        // tie the first path found stays, as in the reference.
+        if entering == label.cost && !candidate.precedes(&self.entry(next)) {
+            return;
+        }
+        let improved = &mut self.ws.labels[next];
+        improved.cost = entering;
+        improved.neg_ucb_sum = candidate.neg_ucb_sum;
+        improved.steps = candidate.steps;
+        improved.predecessor = e.state;
+        self.queue(candidate, label.cost);
+    }
+
+    /// Queues a state whose label just became `e` (its cost was `was`).
+    #[inline]
+    fn queue(&mut self, e: Entry, was: f64) {
+        let state = e.state as usize;
+        let bucket = bucket_of(e.cost);
+        if was.is_finite() && bucket_of(was) > self.current {
+            // Improved while listed in a later bucket (rare: rounding or equal costs).
+            if bucket_of(was) == bucket {
+                return; // its entry is made from the label when that bucket comes up
+            }
+            self.unlink(state, bucket_of(was));
+        }
+        if bucket == self.current {
+            self.ws.heap.push(e);
+            sift_up(&mut self.ws.heap);
+        } else {
+            let slot = bucket as usize % SLOTS;
+            self.ws.next[state] = self.ws.head[slot];
+            self.ws.head[slot] = e.state;
+            set_bit(&mut self.ws.occupied, slot);
+        }
+    }
+
+    /// Takes `state` out of the list of `bucket` (lists hold a few states each).
+    fn unlink(&mut self, state: usize, bucket: u64) {
+        let slot = bucket as usize % SLOTS;
+        let after = self.ws.next[state];
+        if self.ws.head[slot] as usize == state {
+            self.ws.head[slot] = after;
+            if after == END {
+                self.ws.occupied[slot / 64] &= !(1 << (slot % 64));
+            }
+        } else {
+            let mut at = self.ws.head[slot] as usize;
+            while self.ws.next[at] as usize != state {
+                at = self.ws.next[at] as usize;
+            }
+            self.ws.next[at] = after;
+        }
+    }
+
+    /// The smallest queued entry, current or stale; `None` when the queue is empty.
+    #[inline]
+    fn pop(&mut self) -> Option<Entry> {
+        if self.ws.heap.is_empty() && !self.advance() {
+            return None;
+        }
+        Some(pop_min(&mut self.ws.heap))
+    }
+
+    /// Makes the next non-empty bucket the current one; false when every bucket is empty.
+    fn advance(&mut self) -> bool {
+        let here = self.current as usize % SLOTS;
+        let words = self.ws.occupied.len();
+        // Scan the ring from the slot after the current one, wrapping around once.
+        for step in 0..=words {
+            let word = (here / 64 + step) % words;
+            let mut bits = self.ws.occupied[word];
+            if step == 0 {
+                bits &= (!0u64 << (here % 64)) << 1;
+            } else if step == words {
+                bits &= (1u64 << (here % 64)) - 1;
+            }
+            if bits == 0 {
+                continue;
+            }
+            let slot = word * 64 + bits.trailing_zeros() as usize;
+            self.ws.occupied[word] &= !(1 << (slot % 64));
+            self.current += ((slot + SLOTS - here) % SLOTS) as u64;
+            let mut state = std::mem::replace(&mut self.ws.head[slot], END);
+            while state != END {
+                let entry = self.entry(state as usize);
+                self.ws.heap.push(entry);
+                state = self.ws.next[state as usize];
+            }
+            heapify(&mut self.ws.heap);
+            return true;
+        }
+        false
+    }
+}
+
+/// Restores the min-heap order after a push at the end.
+#[inline]
+fn sift_up(heap: &mut [Entry]) {
+    let mut child = heap.len() - 1;
+    let item = heap[child];
+    while child > 0 {
+        let parent = (child - 1) / 2;
+        if !item.precedes(&heap[parent]) {
+            break;
+        }
+        heap[child] = heap[parent];
+        child = parent;
+    }
+    heap[child] = item;
+}
+
+/// Moves `heap[at]` down to its place among its descendants.
+#[inline]
+fn sift_down(heap: &mut [Entry], mut at: usize) {
+    let item = heap[at];
+    loop {
+        let mut child = 2 * at + 1;
+        if child >= heap.len() {
+            break;
+        }
+        if child + 1 < heap.len() && heap[child + 1].precedes(&heap[child]) {
+            child += 1;
+        }
+        if !heap[child].precedes(&item) {
+            break;
+        }
+        heap[at] = heap[child];
+        at = child;
+    }
+    heap[at] = item;
+}
+
+fn heapify(heap: &mut [Entry]) {
+    for at in (0..heap.len() / 2).rev() {
+        sift_down(heap, at);
+    }
+}
+
+/// Removes and returns the smallest entry of a non-empty heap.
+#[inline]
+fn pop_min(heap: &mut Vec<Entry>) -> Entry {
+    let last = heap.pop().expect("pop_min on an empty heap");
+    if heap.is_empty() {
+        return last;
+    }
+    let top = std::mem::replace(&mut heap[0], last);
+    sift_down(heap, 0);
+    top
+}
+
+const MOVES: [Action; 4] = [
+    Action::MoveAhead,
+    Action::MoveBack,
+    Action::MoveLeft,
+    Action::MoveRight,
+];
+
+/// What a state's actions reach, by its place inside its cell (yaw and pitch): the
+/// flat-index offset of each action, the actions legal whatever the cell (rotations, and the
+/// looks inside the pitch range), and per yaw and cell heading mask the legal moves. Small
+/// tables built once per plan, so that expanding a state is a few loads and bit operations.
+struct Expansion {
+    per_cell: usize,
+    cell_of: Divisor,
+    /// Per in-cell index: where its yaw's rows start in `legal_moves` (`yaw * 256`).
+    move_rows: Vec<usize>,
+    /// Per in-cell index: the offset of each action id.
+    offsets: Vec<[isize; 8]>,
+    /// Per in-cell index: bit `a` set when action `a` (a rotation or a look) is legal.
+    in_cell_legal: Vec<u8>,
+    /// Per yaw and cell heading mask (`yaw * 256 + mask`): the legal move actions as bits.
+    legal_moves: Vec<u8>,
+    /// Per cell, the headings a move may take from it (`Lattice::move_tables`).
+    move_masks: Vec<u8>,
+}
+
+impl Expansion {
+    fn new(lattice: &Lattice) -> Self {
+        let (n_yaw, n_pitch) = (lattice.n_yaw(), lattice.n_pitch());
+        let (move_masks, move_deltas) = lattice.move_tables();
+        let heading = |yaw: usize, action: Action| {
+            (yaw * (8 / n_yaw) + action.move_offset_eighths().unwrap_or(0)) % 8
+        };
+        let mut offsets = Vec::with_capacity(n_yaw * n_pitch);
+        let mut in_cell_legal = Vec::with_capacity(n_yaw * n_pitch);
+        let mut move_rows = Vec::with_capacity(n_yaw * n_pitch);
+        for yaw in 0..n_yaw {
+            for pitch in 0..n_pitch {
+                move_rows.push(yaw * 256);
+                let mut row = [0isize; 8];
+                for action in MOVES {
+                    row[action.id() as usize] = move_deltas[heading(yaw, action)];
+                }
+                let turn = |to: usize| (to as isize - yaw as isize) * n_pitch as isize;
+                row[Action::RotateLeft.id() as usize] = turn((yaw + n_yaw - 1) % n_yaw);
+                row[Action::RotateRight.id() as usize] = turn((yaw + 1) % n_yaw);
+                row[Action::LookUp.id() as usize] = -1;
+                row[Action::LookDown.id() as usize] = 1;
+                offsets.push(row);
+                let mut legal = (1 << Action::RotateLeft.id()) | (1 << Action::RotateRight.id());
+                if pitch > 0 {
+                    legal |= 1 << Action::LookUp.id();
+                }
+                if pitch + 1 < n_pitch {
+                    legal |= 1 << Action::LookDown.id();
+                }
+                in_cell_legal.push(legal);
+            }
+        }
+        let mut legal_moves = vec![0u8; n_yaw * 256];
+        for yaw in 0..n_yaw {
+            for mask in 0..256usize {
+                for action in MOVES {
+                    if mask & (1 << heading(yaw, action)) != 0 {
+                        legal_moves[yaw * 256 + mask] |= 1 << action.id();
+                    }
+                }
+            }
+        }
+        let per_cell = lattice.states_per_cell();
+        Expansion {
+            per_cell,
+            cell_of: Divisor::new(per_cell as u32),
+            move_rows,
+            offsets,
+            in_cell_legal,
+            legal_moves,
+            move_masks,
+        }
+    }
+
+    /// The legal actions of state `s` as bits of action ids, and the offsets of all actions.
+    #[inline]
+    fn actions(&self, s: u32) -> (u8, &[isize; 8]) {
+        let cell = self.cell_of.divide(s) as usize;
+        let within = s as usize - cell * self.per_cell;
+        let moves = self.legal_moves[self.move_rows[within] + self.move_masks[cell] as usize];
+        (moves | self.in_cell_legal[within], &self.offsets[within])
+    }
+}
+
+/// Exact division by a fixed divisor for 32-bit numerators (Lemire, Kaser and Kurz, "Faster
+/// remainder by direct computation", 2019): one multiplication instead of a division.
+#[derive(Clone, Copy)]
+struct Divisor {
+    magic: u64,
+}
+
+impl Divisor {
+    fn new(divisor: u32) -> Self {
+        Divisor {
+            magic: (u64::MAX / divisor as u64).wrapping_add(1),
         }
     }
 
     #[inline]
-    fn push(&mut self, key: Key, state: u32) {
-        let bits = key.cost.to_bits();
-        if bits == self.last {
-            self.ties.push(Entry { key, state });
-        } else {
-            let bucket = 64 - (bits ^ self.last).leading_zeros() as usize;
-            self.buckets[bucket].push((bits, key, state));
-            self.occupied |= 1 << bucket;
-        }
-    }
-
-    fn pop(&mut self) -> Option<Entry> {
-        if self.ties.is_empty() {
-            if self.occupied == 0 {
-                return None;
-            }
-            let index = self.occupied.trailing_zeros() as usize;
-            self.occupied &= !(1 << index);
-            let items = std::mem::take(&mut self.buckets[index]);
-            self.last = items.iter().map(|item| item.0).min()?;
-            // Against the new minimum every entry lands in a lower bucket or among the ties.
-            for &(_, key, state) in &items {
-                self.push(key, state);
-            }
-            // Give the emptied bucket its allocation back for the next round of pushes.
-            let mut spare = items;
-            spare.clear();
-            if self.buckets[index].is_empty() {
-                self.buckets[index] = spare;
-            }
-        }
-        self.ties.pop()
+    fn divide(self, numerator: u32) -> u32 {
+        ((self.magic as u128 * numerator as u128) >> 64) as u32
     }
 }
 
@@ -173,152 +481,108 @@ pub fn plan(
     start: usize,
     candidates: Candidates,
 ) -> Result<Plan> {
-    let (lo, hi) = validate(lattice, ucb, visited, start)?;
+    let range = validate(lattice, ucb, visited, start)?;
+    let every_state = candidates == Candidates::All;
     let candidates = resolve_candidates(lattice, start, candidates)?;
+    WORKSPACE.with(|ws| {
+        let ws = &mut *ws.borrow_mut();
+        let wanted = (!every_state).then_some(candidates.as_slice());
+        search(lattice, ucb, visited, start, range, wanted, ws);
+        answer(lattice, ws, start, candidates)
+    })
+}
+
+/// Runs Dijkstra from `start` until every wanted candidate is settled (with `None`, until
+/// every reachable state is), leaving the labels in `ws`. `range` is the min and max of `ucb`
+/// over the reachable states.
+fn search(
+    lattice: &Lattice,
+    ucb: &[f64],
+    visited: &[bool],
+    start: usize,
+    (lo, hi): (f64, f64),
+    wanted: Option<&[usize]>,
+    ws: &mut Workspace,
+) {
     let scale = if hi > lo { 1.0 / (hi - lo) } else { 0.0 };
     let per_cell = lattice.states_per_cell();
     let n = lattice.n_states();
-    // Entering costs, precomputed once so that the search does no division per edge.
-    let mut weight = vec![0.0f64; n];
-    for (cell, _) in lattice
-        .reachable_mask()
-        .iter()
-        .enumerate()
-        .filter(|(_, &r)| r)
-    {
-        for s in cell * per_cell..(cell + 1) * per_cell {
-            weight[s] = if visited[cell] {
-                1.0
-            } else {
-                (1.0 - (ucb[s] - lo) * scale) / 2.0
-            };
-        }
+    ws.reset(n);
+    for (cell, (&reachable, &seen)) in lattice.reachable_mask().iter().zip(visited).enumerate() {
+        let first = cell * per_cell;
+        ws.labels
+            .extend(ucb[first..first + per_cell].iter().map(|&v| Label {
+                // Unreachable states are never entered: their weight is never read.
+                weight: if seen || !reachable {
+                    1.0
+                } else {
+                    (1.0 - (v - lo) * scale) / 2.0
+                },
+                cost: f64::INFINITY,
+                neg_ucb_sum: 0.0,
+                steps: 0,
+                predecessor: 0,
+            }));
     }
-    let (move_masks, move_deltas) = lattice.move_tables();
-    let (n_yaw, n_pitch) = (lattice.n_yaw(), lattice.n_pitch());
-    let yaw_to_eighths = 8 / n_yaw;
-    let moves = [
-        Action::MoveAhead,
-        Action::MoveBack,
-        Action::MoveLeft,
-        Action::MoveRight,
-    ]
-    .map(|a| (a, a.move_offset_eighths().unwrap_or(0)));
-
-    // Labels in separate arrays: relaxing an edge reads only the neighbour's settled bit and
-    // cost (the search is bound by these loads); steps and UCB sums are read on cost ties.
-    let mut cost = vec![f64::INFINITY; n];
-    let mut steps = vec![u32::MAX; n];
-    let mut neg_ucb_sum = vec![0.0f64; n];
-    let mut predecessor = vec![NO_PREDECESSOR; n];
-    let mut via = vec![0u8; n];
-    let mut settled = vec![0u64; n.div_ceil(64)];
-    let is_settled = |settled: &[u64], s: usize| settled[s >> 6] & (1 << (s & 63)) != 0;
-    // Candidates still unsettled: the search stops once every one is settled.
-    let mut wanted = vec![false; n];
+    // Candidates not yet settled: the search stops once every one is.
     let mut remaining = 0usize;
-    for &c in &candidates {
-        if c != start && lattice.state_reachable(c) && !wanted[c] {
-            wanted[c] = true;
+    for &c in wanted.unwrap_or(&[]) {
+        if c != start && lattice.state_reachable(c) && !bit(&ws.wanted, c) {
+            set_bit(&mut ws.wanted, c);
             remaining += 1;
         }
     }
-
-    // A lazy queue: a state is pushed again when its label improves; stale entries are
-    // skipped when popped.
-    let mut heap = RadixQueue::new();
-    cost[start] = 0.0;
-    steps[start] = 0;
-    heap.push(
-        Key {
-            cost: 0.0,
-            steps: 0,
-            neg_ucb_sum: 0.0,
-        },
-        start as u32,
-    );
-    while let Some(Entry { key: k, state }) = heap.pop() {
-        let s = state as usize;
-        if is_settled(&settled, s) {
+    if wanted.is_some() && remaining == 0 {
+        return; // no candidate can be reached: nothing to search for
+    }
+    let expansion = Expansion::new(lattice);
+    let mut search = Search {
+        ws,
+        ucb,
+        current: 0,
+    };
+    // A state is queued whenever its label improves (in practice once: the first label found
+    // is the best unless a later pop ties its cost to the last bit); an entry whose key is no
+    // longer its state's label is stale and skipped when popped. A settled state is never
+    // relabelled: every edge strictly increases the key (the step count grows), so no path
+    // through a later state can beat it.
+    let origin = &mut search.ws.labels[start];
+    origin.cost = 0.0;
+    origin.steps = 0;
+    search.queue(search.entry(start), f64::INFINITY);
+    while let Some(e) = search.pop() {
+        if !search.is_current(&e) {
             continue;
         }
-        settled[s >> 6] |= 1 << (s & 63);
-        if wanted[s] {
+        let s = e.state as usize;
+        if wanted.is_some() && bit(&search.ws.wanted, s) {
             remaining -= 1;
             if remaining == 0 {
-                break;
-            }
-        }
-        let cell = s / per_cell;
-        let within = s - cell * per_cell;
-        let yaw = within / n_pitch;
-        let pitch = within - yaw * n_pitch;
-        let mut relax = |next: usize, action: Action| {
-            if is_settled(&settled, next) {
                 return;
             }
-            let entering = k.cost + weight[next];
-            if entering > cost[next] {
-                return; // the common case: decided by the cost alone, UCB not loaded
-            }
-            let candidate = Key {
-                cost: entering,
-                steps: k.steps + 1,
-                neg_ucb_sum: k.neg_ucb_sum - ucb[next],
-            };
-            if entering == cost[next] {
-                // Equal costs: the rest of the key (fewer steps, then more UCB) decides.
-                let current = Key {
-                    cost: entering,
-                    steps: steps[next],
-                    neg_ucb_sum: neg_ucb_sum[next],
-                };
-                if candidate.cmp(&current) != Ordering::Less {
-                    return;
-                }
-            }
-            cost[next] = candidate.cost;
-            steps[next] = candidate.steps;
-            neg_ucb_sum[next] = candidate.neg_ucb_sum;
-            predecessor[next] = state;
-            via[next] = action.id();
-            heap.push(candidate, next as u32);
-        };
-        // In action-id order, as Lattice::step would enumerate them.
-        let mask = move_masks[cell];
-        for (action, offset) in moves {
-            let heading = (yaw * yaw_to_eighths + offset) % 8;
-            if mask & (1 << heading) != 0 {
-                relax((s as isize + move_deltas[heading]) as usize, action);
-            }
         }
-        let left = if yaw == 0 {
-            s + (n_yaw - 1) * n_pitch
-        } else {
-            s - n_pitch
-        };
-        relax(left, Action::RotateLeft);
-        let right = if yaw + 1 == n_yaw {
-            s - (n_yaw - 1) * n_pitch
-        } else {
-            s + n_pitch
-        };
-        relax(right, Action::RotateRight);
-        if pitch > 0 {
-            relax(s - 1, Action::LookUp);
-        }
-        if pitch + 1 < n_pitch {
-            relax(s + 1, Action::LookDown);
+        // In action-id order, as Lattice::step enumerates them: the order decides among
+        // paths whose keys are equal.
+        let (mut legal, offsets) = expansion.actions(e.state);
+        while legal != 0 {
+            let action = legal.trailing_zeros() as usize;
+            legal &= legal - 1;
+            search.relax(&e, (s as isize + offsets[action]) as usize);
         }
     }
+}
 
+/// The plan from the labels of a finished search.
+fn answer(lattice: &Lattice, ws: &Workspace, start: usize, candidates: Vec<usize>) -> Result<Plan> {
+    // Every candidate with a finite label is settled: the search ran until all were.
     let alpha: Vec<f64> = candidates
         .iter()
         .map(|&c| {
-            if c == start || !is_settled(&settled, c) {
+            let label = &ws.labels[c];
+            if c == start || label.cost == f64::INFINITY {
                 f64::NEG_INFINITY
             } else {
-                -neg_ucb_sum[c] / steps[c] as f64
+                -label.neg_ucb_sum / label.steps as f64
             }
         })
         .collect();
@@ -335,22 +599,30 @@ pub fn plan(
         )));
     };
     let destination = candidates[best];
-    let mut path = Vec::with_capacity(steps[destination] as usize);
-    let mut actions = Vec::with_capacity(path.capacity());
+    let mut path = Vec::with_capacity(ws.labels[destination].steps as usize);
     let mut s = destination;
     while s != start {
         path.push(s);
-        actions.push(via[s]);
-        s = predecessor[s] as usize;
+        s = ws.labels[s].predecessor as usize;
     }
     path.reverse();
-    actions.reverse();
+    // The action of each step: the one (there is exactly one) that leads there.
+    let mut actions = Vec::with_capacity(path.len());
+    let mut from = start;
+    for &to in &path {
+        let action = Action::ALL
+            .into_iter()
+            .find(|&a| lattice.step(from, a) == Some(to))
+            .ok_or_else(|| EalError::Planning(format!("no action leads from {from} to {to}")))?;
+        actions.push(action.id());
+        from = to;
+    }
     Ok(Plan {
         destination,
         path,
         actions,
         alpha,
-        cost: cost[destination],
+        cost: ws.labels[destination].cost,
         candidates,
     })
 }
@@ -391,20 +663,27 @@ fn validate(lattice: &Lattice, ucb: &[f64], visited: &[bool], start: usize) -> R
         .enumerate()
         .filter(|(_, &r)| r)
     {
-        let first = cell * per_cell;
-        for (offset, &v) in ucb[first..first + per_cell].iter().enumerate() {
-            let s = first + offset;
-            if !v.is_finite() {
-                return Err(EalError::invalid(
-                    "ucb",
-                    format!(
-                        "value {v} at reachable state {:?} is not finite",
-                        lattice.state(s)
-                    ),
-                ));
-            }
-            lo = lo.min(v);
-            hi = hi.max(v);
+        let values = &ucb[cell * per_cell..(cell + 1) * per_cell];
+        // `v * 0` is 0 for a finite value and NaN otherwise: one branch per cell.
+        let check: f64 = values.iter().map(|&v| v * 0.0).sum();
+        if check != 0.0 {
+            let (offset, v) = values
+                .iter()
+                .enumerate()
+                .find(|(_, v)| !v.is_finite())
+                .map(|(k, &v)| (k, v))
+                .unwrap_or((0, check));
+            return Err(EalError::invalid(
+                "ucb",
+                format!(
+                    "value {v} at reachable state {:?} is not finite",
+                    lattice.state(cell * per_cell + offset)
+                ),
+            ));
+        }
+        for &v in values {
+            lo = if v < lo { v } else { lo };
+            hi = if v > hi { v } else { hi };
         }
     }
     Ok((lo, hi))
@@ -434,15 +713,31 @@ fn resolve_candidates(
             if n == 0 {
                 return Err(EalError::invalid("candidates", "must be at least 1, got 0"));
             }
-            let mut pool: Vec<usize> = lattice
-                .reachable_states()
-                .into_iter()
-                .filter(|&s| s != start)
+            // The pool is the reachable states in index order without the start; a draw
+            // picks positions in it without building it.
+            let per_cell = lattice.states_per_cell();
+            let cells: Vec<usize> = lattice
+                .reachable_mask()
+                .iter()
+                .enumerate()
+                .filter_map(|(c, &r)| r.then_some(c))
                 .collect();
-            if n >= pool.len() {
-                return Ok(pool);
+            let start_rank =
+                cells.partition_point(|&c| c < start / per_cell) * per_cell + start % per_cell;
+            let pool_len = cells.len() * per_cell - 1;
+            let state_at = |position: usize| {
+                let rank = if position < start_rank {
+                    position
+                } else {
+                    position + 1
+                };
+                cells[rank / per_cell] * per_cell + rank % per_cell
+            };
+            if n >= pool_len {
+                return Ok((0..pool_len).map(state_at).collect());
             }
-            Ok(SplitMix64::new(seed).sample(&mut pool, n))
+            let positions = SplitMix64::new(seed).sample_indices(pool_len, n);
+            Ok(positions.into_iter().map(state_at).collect())
         }
     }
 }
@@ -576,5 +871,94 @@ mod tests {
         c.dedup();
         assert_eq!(c.len(), 50);
         assert!(!c.contains(&7));
+    }
+
+    /// Drives the bucket queue like a search would (pushes never below the last pop, at most
+    /// 1 above it; some labels improved while they wait, many equal costs) and checks that the
+    /// current entries come out in exactly the order a scan for the smallest key gives.
+    #[test]
+    fn bucket_queue_pops_current_entries_in_key_order() {
+        let n = 3000;
+        let mut rng = SplitMix64::new(Some(11));
+        let mut unit = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut ws = Workspace::default();
+        ws.reset(n);
+        ws.labels.resize(
+            n,
+            Label {
+                weight: 0.0,
+                cost: f64::INFINITY,
+                neg_ucb_sum: 0.0,
+                steps: 0,
+                predecessor: 0,
+            },
+        );
+        let mut search = Search {
+            ws: &mut ws,
+            ucb: &[],
+            current: 0,
+        };
+        let mut waiting: Vec<usize> = Vec::new(); // the reference: queued, unsettled states
+        let mut fresh = 0..n;
+        let mut settled = vec![false; n];
+        let label_state = |search: &mut Search, s: usize, cost: f64, steps: u32| {
+            let was = search.ws.labels[s].cost;
+            let label = &mut search.ws.labels[s];
+            label.cost = cost;
+            label.steps = steps;
+            label.neg_ucb_sum = -(steps as f64) / 4.0;
+            search.queue(search.entry(s), was);
+        };
+        let s0 = fresh.next().unwrap();
+        label_state(&mut search, s0, 0.0, 0);
+        waiting.push(s0);
+        let mut popped = 0;
+        while let Some(e) = search.pop() {
+            if !search.is_current(&e) {
+                continue;
+            }
+            let best = *waiting
+                .iter()
+                .min_by(|&&a, &&b| {
+                    if search.entry(a).precedes(&search.entry(b)) {
+                        std::cmp::Ordering::Less
+                    } else {
+                        std::cmp::Ordering::Greater
+                    }
+                })
+                .unwrap();
+            assert_eq!(
+                e.state as usize,
+                best,
+                "pop {popped}: {e:?} vs {:?} current {}",
+                search.entry(best),
+                search.current
+            );
+            waiting.retain(|&s| s != best);
+            settled[best] = true;
+            popped += 1;
+            // New states, with dyadic steps so that equal costs are common, and zero steps.
+            for _ in 0..2 {
+                if let Some(s) = fresh.next() {
+                    let w = (unit() * 8.0).floor() / 8.0;
+                    label_state(&mut search, s, e.cost + w, e.steps + 1);
+                    waiting.push(s);
+                }
+            }
+            // Improve a waiting state: a lower cost (never below this pop), or fewer steps.
+            if unit() < 0.3 && !waiting.is_empty() {
+                let s = waiting[(unit() * waiting.len() as f64) as usize];
+                let label = search.ws.labels[s];
+                let cost = e.cost + (label.cost - e.cost) * (unit() * 4.0).floor() / 4.0;
+                if unit() < 0.5 && cost < label.cost {
+                    label_state(&mut search, s, cost, label.steps);
+                } else if label.steps > 1 {
+                    label_state(&mut search, s, label.cost, label.steps - 1);
+                }
+            }
+        }
+        assert!(waiting.is_empty());
+        assert_eq!(popped, n);
+        assert!(settled.iter().all(|&s| s));
     }
 }

@@ -36,14 +36,21 @@ impl SplitMix64 {
         }
     }
 
-    /// Picks `k` distinct items of `items` uniformly (partial Fisher-Yates), in draw order.
-    pub fn sample<T: Copy>(&mut self, items: &mut [T], k: usize) -> Vec<T> {
-        let k = k.min(items.len());
+    /// Picks `k` distinct positions of `0..len` uniformly, in draw order: a partial
+    /// Fisher-Yates shuffle of the identity, storing only the displaced positions, so that a
+    /// draw from a large range costs `O(k)` and never materialises the range.
+    pub fn sample_indices(&mut self, len: usize, k: usize) -> Vec<usize> {
+        let k = k.min(len);
+        let mut displaced = std::collections::HashMap::with_capacity(2 * k);
+        let mut picked = Vec::with_capacity(k);
         for i in 0..k {
-            let j = i + self.below(items.len() - i);
-            items.swap(i, j);
+            let j = i + self.below(len - i);
+            let at_j = *displaced.get(&j).unwrap_or(&j);
+            let at_i = *displaced.get(&i).unwrap_or(&i);
+            displaced.insert(j, at_i);
+            picked.push(at_j);
         }
-        items[..k].to_vec()
+        picked
     }
 }
 
@@ -79,10 +86,22 @@ mod tests {
         for n in 1..50 {
             assert!(rng.below(n) < n);
         }
-        let mut items: Vec<usize> = (0..20).collect();
-        let mut picked = rng.sample(&mut items, 10);
+        let mut picked = rng.sample_indices(20, 10);
+        assert!(picked.iter().all(|&i| i < 20));
         picked.sort_unstable();
         picked.dedup();
         assert_eq!(picked.len(), 10);
+        assert_eq!(rng.sample_indices(3, 10).len(), 3);
+    }
+
+    #[test]
+    fn sparse_sample_is_the_partial_fisher_yates_shuffle() {
+        let (mut a, mut b) = (SplitMix64::new(Some(9)), SplitMix64::new(Some(9)));
+        let mut items: Vec<usize> = (0..1000).collect();
+        for i in 0..40 {
+            let j = i + a.below(items.len() - i);
+            items.swap(i, j);
+        }
+        assert_eq!(b.sample_indices(1000, 40), items[..40]);
     }
 }
