@@ -171,20 +171,45 @@ def test_suite_classes_and_houses():
         assert e.class_names == suite_class_names()
 
 
-def test_eval_set_queries_every_class_and_is_cached(tmp_path):
+def test_eval_set_queries_every_class_and_is_cached(tmp_path, monkeypatch):
     def factory():
         return suite_env(ADAPTATION_HOUSES[2], image_size=160, min_pixels=100)
 
-    first = make_eval_set(factory, ADAPTATION_HOUSES[2], 6, seed=0, cache_dir=tmp_path)
+    def make(env_factory, **kwargs):
+        return make_eval_set(env_factory, ADAPTATION_HOUSES[2], 6, seed=0, cache_dir=tmp_path,
+                             **{"image_size": 160, **kwargs})
+
+    first = make(factory)
     assert len(first) == 6 and first.frames.shape == (6, 160, 160, 3)
     assert sum(len(g) for g in first.labels) >= 6
-    again = make_eval_set(lambda: pytest.fail("cache miss"), ADAPTATION_HOUSES[2], 6, seed=0,
-                          cache_dir=tmp_path)
+    again = make(lambda: pytest.fail("cache miss"))
     np.testing.assert_array_equal(first.frames, again.frames)
     for a, b in zip(first.labels, again.labels, strict=True):
         np.testing.assert_array_equal(a.classes, b.classes)
     with pytest.raises(eal.InputError):
-        make_eval_set(factory, 0, 0)
+        make_eval_set(factory, 0, 0, image_size=160)
+    # Another frame size is another set (and a size the environment does not render is an
+    # error, not a mislabelled cache entry).
+    with pytest.raises(eal.InputError, match="renders 160 x 160"):
+        make(factory, image_size=96)
+    # A changed house layout (here: a different fingerprint) misses the cache.
+    import eal.envs.suite as suite
+
+    monkeypatch.setattr(suite, "house_fingerprint", lambda seed: "another-layout")
+    with pytest.raises(RuntimeError, match="missed"):
+        make(lambda: (_ for _ in ()).throw(RuntimeError("missed")))
+
+
+def test_house_fingerprints_are_stable_and_tell_houses_apart():
+    from eal.envs.house.generator import generate_house
+    from eal.envs.suite import house_fingerprint
+
+    assert generate_house(1003).fingerprint() == generate_house(1003).fingerprint()
+    prints = {house_fingerprint(s) for s in ADAPTATION_HOUSES}
+    assert len(prints) == len(ADAPTATION_HOUSES)
+    house = generate_house(1003)
+    house.reachable[0, 0] = not house.reachable[0, 0]
+    assert house.fingerprint() != house_fingerprint(1003)
 
 
 # ----------------------------------------------------------------- AI2-THOR mapping

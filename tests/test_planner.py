@@ -239,3 +239,38 @@ def test_plan_with_arbitrary_floats_matches_reference_costs(seed):
     np.testing.assert_array_equal(p.alpha, alpha)
     assert path_key(lattice, ucb, visited, reachable, (0, 0, 0, 0), p) == keys[p.destination]
     assert p.cost == keys[p.destination][0]
+
+
+def test_plans_on_several_threads_and_lattice_sizes_match_the_reference():
+    """The search's scratch memory is kept per thread and reused between calls: plans made
+    concurrently, alternating between lattices of different sizes, still match the reference."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(4)
+    problems = []
+    for size in (3, 12, 7, 16):
+        reachable = rng.random((size, size)) > 0.2
+        reachable[0, 0] = True
+        lattice = eal.Lattice(reachable, 8, 2)
+        ucb = rng.random(lattice.shape)
+        visited = rng.random((size, size)) > 0.7
+        problems.append((reachable, lattice, ucb, visited))
+
+    def solve(k):
+        _, lattice, ucb, visited = problems[k % len(problems)]
+        try:
+            p = eal.plan(lattice, ucb, visited, (0, 0, 0, 0), candidates=5, seed=k)
+        except eal.PlanningError:
+            return None
+        return [tuple(int(v) for v in c) for c in p.candidates], list(p.alpha)
+
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        results = list(pool.map(solve, range(16)))
+    assert sum(r is not None for r in results) >= 8
+    for k, result in enumerate(results):
+        if result is None:
+            continue
+        reachable, lattice, ucb, visited = problems[k % len(problems)]
+        cands, alpha = result
+        expected, _ = reference.plan(reachable, 8, 2, ucb, visited, (0, 0, 0, 0), cands)
+        assert alpha == expected, k

@@ -13,6 +13,7 @@ from eal.detector import Detector, cache_dir, write_yolo_dataset
 from eal.envs.suite import (
     PRETRAINING_HOUSES,
     SUITE_VERSION,
+    house_fingerprint,
     make_eval_set,
     suite_class_names,
     suite_env,
@@ -50,7 +51,9 @@ def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, see
                     truths.append(truth)
         return write_yolo_dataset(root, frames, truths, suite_class_names())
 
-    key = f"{SUITE_VERSION}:{houses}:{frames_per_house}:{seed}:{min_objects}"
+    # The houses' fingerprints: a generator change is a cache miss, never stale weights.
+    layouts = ",".join(house_fingerprint(h) for h in PRETRAINING_HOUSES[:houses])
+    key = f"{SUITE_VERSION}:{houses}:{frames_per_house}:{seed}:{min_objects}:{layouts}"
     make.cache_key = key  # type: ignore[attr-defined]
     return make
 
@@ -103,8 +106,8 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
                                           det_cfg.pretrain_min_objects), progress)
     progress(f"initial detector ready ({time.perf_counter() - started:.0f} s)")
     eval_set = make_eval_set(lambda: suite_env(config.house, image_size=det_cfg.image_size),
-                             config.house, config.eval_frames, seed=config.seed,
-                             cache_dir=cache_dir() / "evalsets")
+                             config.house, config.eval_frames, image_size=det_cfg.image_size,
+                             seed=config.seed, cache_dir=cache_dir() / "evalsets")
     with suite_env(config.house, image_size=det_cfg.image_size) as env:
         loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
                          progress=progress)

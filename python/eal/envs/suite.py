@@ -29,6 +29,7 @@ __all__ = [
     "PRETRAINING_HOUSES",
     "SUITE_VERSION",
     "EvalSet",
+    "house_fingerprint",
     "make_eval_set",
     "suite_class_names",
     "suite_classes",
@@ -51,6 +52,12 @@ def suite_classes() -> tuple[int, ...]:
         for c in generate_house(seed).class_ids:
             counts[c] += 1
     return tuple(int(c) for c in np.nonzero(counts >= MIN_HOUSES_PER_CLASS)[0])
+
+
+@cache
+def house_fingerprint(house_seed: int) -> str:
+    """:meth:`House.fingerprint` of a suite house: what a cache of its frames is keyed by."""
+    return generate_house(int(house_seed)).fingerprint()
 
 
 @dataclass(frozen=True)
@@ -78,6 +85,7 @@ def make_eval_set(
     house_seed: int,
     n_frames: int = 1000,
     *,
+    image_size: int,
     seed: int = 0,
     cache_dir: str | os.PathLike | None = None,
     max_tries_per_frame: int = 200,
@@ -91,8 +99,10 @@ def make_eval_set(
 
     Args:
         env_factory: builds the house's environment (called once, only on a cache miss).
-        house_seed, n_frames, seed: what the set is; together with the image size they name
-            the cache file.
+        house_seed, n_frames, seed: what the set is; together with ``image_size`` (the
+            side of the frames ``env_factory``'s environment renders) and the house's
+            :func:`house_fingerprint` they name the cache file, so that a generator change
+            or another frame size is a cache miss, never a stale set.
         cache_dir: where the set is cached (``None``: not cached).
         progress: called as ``progress(done, total)``.
     """
@@ -100,11 +110,12 @@ def make_eval_set(
         raise InputError(f"eval set: n_frames must be >= 1, got {n_frames}")
     path = None
     if cache_dir is not None:
-        key = json.dumps([SUITE_VERSION, house_seed, n_frames, seed], sort_keys=True)
+        key = json.dumps([SUITE_VERSION, house_seed, house_fingerprint(house_seed), n_frames,
+                          seed, int(image_size)], sort_keys=True)
         name = f"eval-{house_seed}-{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz"
         path = Path(cache_dir) / name
         if path.exists():
-            return _load(path, house_seed)
+            return _load(path, house_seed, int(image_size))
     env = env_factory()
     try:
         rng = np.random.default_rng([seed, house_seed])
@@ -127,6 +138,9 @@ def make_eval_set(
     finally:
         env.close()
     out = EvalSet(house_seed, np.stack(frames), np.asarray(chosen, np.int64), labels)
+    if out.frames.shape[1:3] != (image_size, image_size):
+        raise InputError(f"eval set: image_size is {image_size} but the environment renders "
+                         f"{out.frames.shape[2]} x {out.frames.shape[1]} frames")
     if path is not None:
         counts = np.array([len(g) for g in labels], np.int64)
         _atomic_savez(path, frames=out.frames, states=out.states, counts=counts,
@@ -135,13 +149,16 @@ def make_eval_set(
     return out
 
 
-def _load(path: Path, house_seed: int) -> EvalSet:
+def _load(path: Path, house_seed: int, image_size: int) -> EvalSet:
     try:
         with np.load(path) as data:
             frames, states, counts = data["frames"], data["states"], data["counts"]
             boxes, classes = data["boxes"], data["classes"]
     except Exception as err:
         raise InputError(f"eval set cache {str(path)!r} is unreadable ({err}); delete it") from err
+    if frames.shape[1:3] != (image_size, image_size):
+        raise InputError(f"eval set cache {str(path)!r} holds {frames.shape[2]} x "
+                         f"{frames.shape[1]} frames, not {image_size} x {image_size}; delete it")
     offsets = np.concatenate([[0], np.cumsum(counts)])
     labels = [GroundTruth(boxes[a:b], classes[a:b]) for a, b in itertools.pairwise(offsets)]
     return EvalSet(house_seed, frames, states, labels)

@@ -9,6 +9,7 @@ around its centre touches no wall or furniture and the cell is connected to the 
 
 from __future__ import annotations
 
+import hashlib
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -67,6 +68,15 @@ class House:
     @property
     def class_ids(self) -> set[int]:
         return {o.class_id for o in self.objects}
+
+    def fingerprint(self) -> str:
+        """A short hash of the whole layout (rooms, walls, furniture, objects, lights, the
+        reachable grid): caches of frames rendered in this house are keyed by it, so that a
+        change to the generator can never serve frames of the old house."""
+        digest = hashlib.sha256(repr(self).encode())
+        digest.update(repr(self.reachable.shape).encode())
+        digest.update(np.ascontiguousarray(self.reachable, dtype=bool).tobytes())
+        return digest.hexdigest()[:16]
 
 
 def _between(rng: np.random.Generator, lo: float, hi: float) -> float | None:
