@@ -460,9 +460,11 @@ struct Divisor {
 }
 
 impl Divisor {
+    /// `divisor` must be at least 2 (a cell holds at least 4 states).
     fn new(divisor: u32) -> Self {
+        debug_assert!(divisor >= 2, "Divisor needs a divisor >= 2");
         Divisor {
-            magic: (u64::MAX / divisor as u64).wrapping_add(1),
+            magic: u64::MAX / divisor as u64 + 1,
         }
     }
 
@@ -960,5 +962,20 @@ mod tests {
         assert!(waiting.is_empty());
         assert_eq!(popped, n);
         assert!(settled.iter().all(|&s| s));
+    }
+
+    #[test]
+    fn divisor_is_exact_on_every_32_bit_numerator_tried() {
+        let mut rng = SplitMix64::new(Some(5));
+        for d in (2..=96).chain([1000, 65_537, u32::MAX]) {
+            let div = Divisor::new(d);
+            let edges = [0, 1, d - 1, d, d.wrapping_add(1), u32::MAX - 1, u32::MAX];
+            for n in edges
+                .into_iter()
+                .chain((0..2000).map(|_| rng.next_u64() as u32))
+            {
+                assert_eq!(div.divide(n), n / d, "{n} / {d}");
+            }
+        }
     }
 }
