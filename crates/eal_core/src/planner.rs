@@ -12,7 +12,7 @@
 //! makes it fast is specific to this graph:
 //!
 //! - Entering costs lie in `[0, 1]`, so a ring of cost buckets with only the current bucket
-//!   heap-ordered is a monotone priority queue whose pushes are two stores ([`Search`]).
+//!   ordered is a monotone priority queue whose pushes are two stores ([`Search`]).
 //! - An entering cost depends on the entered state only, so the first label a state gets is
 //!   almost always final: each state is queued about once, without decrease-key.
 //! - A state's entering cost and whole label fit one 32-byte record ([`Label`]): relaxing an
@@ -101,6 +101,18 @@ impl Entry {
         }
         self.state < other.state
     }
+
+    /// [`Entry::precedes`] as a total order.
+    #[inline]
+    fn order(&self, other: &Entry) -> std::cmp::Ordering {
+        if self.precedes(other) {
+            std::cmp::Ordering::Less
+        } else if other.precedes(self) {
+            std::cmp::Ordering::Greater
+        } else {
+            std::cmp::Ordering::Equal
+        }
+    }
 }
 
 /// log2 of the number of cost buckets per unit of cost.
@@ -130,7 +142,9 @@ struct Workspace {
     head: Vec<u32>,
     /// Bit `b` is set when ring slot `b` holds states.
     occupied: Vec<u64>,
-    /// The current bucket as a binary min-heap.
+    /// The current bucket's listed entries, sorted largest first (popped from the end) ...
+    run: Vec<Entry>,
+    /// ... and the entries pushed into it since it became current, as a binary min-heap.
     heap: Vec<Entry>,
 }
 
@@ -152,6 +166,7 @@ impl Workspace {
         self.head.resize(SLOTS, END);
         self.occupied.clear();
         self.occupied.resize(SLOTS / 64, 0);
+        self.run.clear();
         self.heap.clear();
     }
 }
@@ -168,13 +183,14 @@ fn bit(bits: &[u64], i: usize) -> bool {
 /// Dijkstra over the lattice: the labels and a monotone bucket queue, in a [`Workspace`].
 ///
 /// The queue bins states by [`bucket_of`] their cost into a ring of buckets, each an intrusive
-/// list threaded through `next`, and orders exactly only the current bucket, as a small binary
-/// heap of full keys. Entering costs are at most 1 and never negative, so every push lands in
+/// list threaded through `next`, and orders exactly only the current bucket: its listed
+/// entries are sorted once when it becomes current (many share a bucket when costs tie), and
+/// the entries pushed into it afterwards go to a binary heap; a pop takes the smaller head. Entering costs are at most 1 and never negative, so every push lands in
 /// the current bucket or one of the next `2^k + 1`, and is never below the last pop.
 struct Search<'a> {
     ws: &'a mut Workspace,
     ucb: &'a [f64],
-    /// Absolute index of the current bucket; its entries are in `ws.heap`.
+    /// Absolute index of the current bucket; its entries are in `ws.run` and `ws.heap`.
     current: u64,
 }
 
@@ -268,10 +284,18 @@ impl Search<'_> {
     /// The smallest queued entry, current or stale; `None` when the queue is empty.
     #[inline]
     fn pop(&mut self) -> Option<Entry> {
-        if self.ws.heap.is_empty() && !self.advance() {
+        if self.ws.run.is_empty() && self.ws.heap.is_empty() && !self.advance() {
             return None;
         }
-        Some(pop_min(&mut self.ws.heap))
+        let from_run = match (self.ws.run.last(), self.ws.heap.first()) {
+            (Some(r), Some(h)) => r.precedes(h),
+            (r, _) => r.is_some(),
+        };
+        Some(if from_run {
+            self.ws.run.pop().expect("run is not empty")
+        } else {
+            pop_min(&mut self.ws.heap)
+        })
     }
 
     /// Makes the next non-empty bucket the current one; false when every bucket is empty.
@@ -296,10 +320,11 @@ impl Search<'_> {
             let mut state = std::mem::replace(&mut self.ws.head[slot], END);
             while state != END {
                 let entry = self.entry(state as usize);
-                self.ws.heap.push(entry);
+                self.ws.run.push(entry);
                 state = self.ws.next[state as usize];
             }
-            heapify(&mut self.ws.heap);
+            // Sorting once beats heap pops when a bucket is large (equal costs).
+            self.ws.run.sort_unstable_by(|a, b| b.order(a));
             return true;
         }
         false
@@ -341,12 +366,6 @@ fn sift_down(heap: &mut [Entry], mut at: usize) {
         at = child;
     }
     heap[at] = item;
-}
-
-fn heapify(heap: &mut [Entry]) {
-    for at in (0..heap.len() / 2).rev() {
-        sift_down(heap, at);
-    }
 }
 
 /// Removes and returns the smallest entry of a non-empty heap.
