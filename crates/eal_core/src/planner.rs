@@ -16,7 +16,7 @@
 //! - An entering cost depends on the entered state only, so the first label a state gets is
 //!   almost always final: each state is queued about once, without decrease-key.
 //! - A state's entering cost and whole label fit one 32-byte record ([`Label`]): relaxing an
-//!   edge loads one cache line, which is what the search waits on at house sizes.
+//!   edge loads one cache line.
 //! - Expanding a state is two table lookups by its cell and its yaw and pitch ([`Expansion`]).
 //!
 //! The per-state memory lives in a per-thread [`Workspace`] reused from plan to plan, so a
