@@ -195,9 +195,12 @@ def test_eval_set_queries_every_class_and_is_cached(tmp_path, monkeypatch):
     # A changed house layout (here: a different fingerprint) misses the cache.
     import eal.envs.suite as suite
 
+    def missed():
+        raise RuntimeError("missed")
+
     monkeypatch.setattr(suite, "house_fingerprint", lambda seed: "another-layout")
     with pytest.raises(RuntimeError, match="missed"):
-        make(lambda: (_ for _ in ()).throw(RuntimeError("missed")))
+        make(missed)
 
 
 def test_house_fingerprints_are_stable_and_tell_houses_apart():

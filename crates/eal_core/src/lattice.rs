@@ -273,8 +273,7 @@ impl Lattice {
             Action::LookUp => (s.pitch > 0).then(|| index - 1),
             Action::LookDown => (s.pitch + 1 < self.n_pitch).then(|| index + 1),
             _ => {
-                let offset = action.move_offset_eighths()?;
-                let heading = (s.yaw * (8 / self.n_yaw) + offset) % 8;
+                let heading = self.move_heading(s.yaw, action)?;
                 let (di, dj) = HEADINGS[heading];
                 let (i, j) = (s.i as isize, s.j as isize);
                 let (ni, nj) = (i + di, j + dj);
@@ -292,6 +291,13 @@ impl Lattice {
                 }))
             }
         }
+    }
+
+    /// The heading (eighths of a turn clockwise from +i) of `action` taken at `yaw`, or `None`
+    /// when the action is not a move.
+    pub fn move_heading(&self, yaw: usize, action: Action) -> Option<usize> {
+        let offset = action.move_offset_eighths()?;
+        Some((yaw * (8 / self.n_yaw) + offset) % 8)
     }
 
     /// Per cell, a bitmask of the headings (eighths of a turn) a move may take from it,

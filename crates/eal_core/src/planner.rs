@@ -245,12 +245,13 @@ impl Search<'_> {
     fn queue(&mut self, e: Entry, was: f64) {
         let state = e.state as usize;
         let bucket = bucket_of(e.cost);
-        if was.is_finite() && bucket_of(was) > self.current {
+        let listed_in = bucket_of(was); // an infinite cost saturates: never read then
+        if was.is_finite() && listed_in > self.current {
             // Improved while listed in a later bucket (rare: rounding or equal costs).
-            if bucket_of(was) == bucket {
+            if listed_in == bucket {
                 return; // its entry is made from the label when that bucket comes up
             }
-            self.unlink(state, bucket_of(was));
+            self.unlink(state, listed_in);
         }
         if bucket == self.current {
             self.ws.heap.push(e);
@@ -387,19 +388,24 @@ const MOVES: [Action; 4] = [
     Action::MoveRight,
 ];
 
-/// What a state's actions reach, by its place inside its cell (yaw and pitch): the
-/// flat-index offset of each action, the actions legal whatever the cell (rotations, and the
-/// looks inside the pitch range), and per yaw and cell heading mask the legal moves. Small
-/// tables built once per plan, so that expanding a state is a few loads and bit operations.
+/// What a state's actions reach, by its place inside its cell (yaw and pitch).
+#[derive(Clone, Copy)]
+struct InCell {
+    /// The flat-index offset of each action id.
+    offsets: [isize; 8],
+    /// Bit `a` set when action `a` (a rotation or a look) is legal, whatever the cell.
+    legal: u8,
+    /// Where this yaw's rows start in `Expansion::legal_moves` (`yaw * 256`).
+    move_row: usize,
+}
+
+/// Small tables built once per plan, so that expanding a state is a few loads and bit
+/// operations: per in-cell index an [`InCell`], and per yaw and cell heading mask the legal
+/// moves.
 struct Expansion {
     per_cell: usize,
     cell_of: Divisor,
-    /// Per in-cell index: where its yaw's rows start in `legal_moves` (`yaw * 256`).
-    move_rows: Vec<usize>,
-    /// Per in-cell index: the offset of each action id.
-    offsets: Vec<[isize; 8]>,
-    /// Per in-cell index: bit `a` set when action `a` (a rotation or a look) is legal.
-    in_cell_legal: Vec<u8>,
+    in_cell: Vec<InCell>,
     /// Per yaw and cell heading mask (`yaw * 256 + mask`): the legal move actions as bits.
     legal_moves: Vec<u8>,
     /// Per cell, the headings a move may take from it (`Lattice::move_tables`).
@@ -411,24 +417,22 @@ impl Expansion {
         let (n_yaw, n_pitch) = (lattice.n_yaw(), lattice.n_pitch());
         let (move_masks, move_deltas) = lattice.move_tables();
         let heading = |yaw: usize, action: Action| {
-            (yaw * (8 / n_yaw) + action.move_offset_eighths().unwrap_or(0)) % 8
+            lattice
+                .move_heading(yaw, action)
+                .expect("MOVES holds moves only")
         };
-        let mut offsets = Vec::with_capacity(n_yaw * n_pitch);
-        let mut in_cell_legal = Vec::with_capacity(n_yaw * n_pitch);
-        let mut move_rows = Vec::with_capacity(n_yaw * n_pitch);
+        let mut in_cell = Vec::with_capacity(n_yaw * n_pitch);
         for yaw in 0..n_yaw {
             for pitch in 0..n_pitch {
-                move_rows.push(yaw * 256);
-                let mut row = [0isize; 8];
+                let mut offsets = [0isize; 8];
                 for action in MOVES {
-                    row[action.id() as usize] = move_deltas[heading(yaw, action)];
+                    offsets[action.id() as usize] = move_deltas[heading(yaw, action)];
                 }
                 let turn = |to: usize| (to as isize - yaw as isize) * n_pitch as isize;
-                row[Action::RotateLeft.id() as usize] = turn((yaw + n_yaw - 1) % n_yaw);
-                row[Action::RotateRight.id() as usize] = turn((yaw + 1) % n_yaw);
-                row[Action::LookUp.id() as usize] = -1;
-                row[Action::LookDown.id() as usize] = 1;
-                offsets.push(row);
+                offsets[Action::RotateLeft.id() as usize] = turn((yaw + n_yaw - 1) % n_yaw);
+                offsets[Action::RotateRight.id() as usize] = turn((yaw + 1) % n_yaw);
+                offsets[Action::LookUp.id() as usize] = -1;
+                offsets[Action::LookDown.id() as usize] = 1;
                 let mut legal = (1 << Action::RotateLeft.id()) | (1 << Action::RotateRight.id());
                 if pitch > 0 {
                     legal |= 1 << Action::LookUp.id();
@@ -436,7 +440,11 @@ impl Expansion {
                 if pitch + 1 < n_pitch {
                     legal |= 1 << Action::LookDown.id();
                 }
-                in_cell_legal.push(legal);
+                in_cell.push(InCell {
+                    offsets,
+                    legal,
+                    move_row: yaw * 256,
+                });
             }
         }
         let mut legal_moves = vec![0u8; n_yaw * 256];
@@ -453,9 +461,7 @@ impl Expansion {
         Expansion {
             per_cell,
             cell_of: Divisor::new(per_cell as u32),
-            move_rows,
-            offsets,
-            in_cell_legal,
+            in_cell,
             legal_moves,
             move_masks,
         }
@@ -465,9 +471,9 @@ impl Expansion {
     #[inline]
     fn actions(&self, s: u32) -> (u8, &[isize; 8]) {
         let cell = self.cell_of.divide(s) as usize;
-        let within = s as usize - cell * self.per_cell;
-        let moves = self.legal_moves[self.move_rows[within] + self.move_masks[cell] as usize];
-        (moves | self.in_cell_legal[within], &self.offsets[within])
+        let here = &self.in_cell[s as usize - cell * self.per_cell];
+        let moves = self.legal_moves[here.move_row + self.move_masks[cell] as usize];
+        (moves | here.legal, &here.offsets)
     }
 }
 
@@ -631,9 +637,9 @@ fn answer(lattice: &Lattice, ws: &Workspace, start: usize, candidates: Vec<usize
     let mut actions = Vec::with_capacity(path.len());
     let mut from = start;
     for &to in &path {
-        let action = Action::ALL
-            .into_iter()
-            .find(|&a| lattice.step(from, a) == Some(to))
+        let (action, _) = lattice
+            .transitions(from)
+            .find(|&(_, next)| next == to)
             .ok_or_else(|| EalError::Planning(format!("no action leads from {from} to {to}")))?;
         actions.push(action.id());
         from = to;
