@@ -31,15 +31,12 @@ def main() -> None:
     from eal.config import PRESETS
     from eal.consistency import frame_discrepancy
     from eal.detections import Detections
-    from eal.detector import Detector
-    from eal.envs.suite import suite_class_names, suite_env
-    from eal.run import pretraining_dataset
+    from eal.envs.suite import suite_env
+    from eal.pretraining import suite_detector
 
     config = PRESETS["quick"]
     d = config.detector
-    detector = Detector(d, suite_class_names(), Path("runs") / "record-scores")
-    detector.pretrain(pretraining_dataset(d.pretrain_houses, d.pretrain_frames, d.image_size,
-                                          d.seed, d.pretrain_min_objects))
+    detector = suite_detector(d, Path("runs") / "record-scores")
     rng = np.random.default_rng(args.seed)
     states, low = [], []
     with suite_env(config.house, image_size=d.image_size) as env:

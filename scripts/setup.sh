@@ -34,7 +34,7 @@ fi
 "$VENV/bin/python" -m pip install -q --upgrade-strategy only-if-needed \
   "maturin>=1.9.4,<2" "numpy>=1.24" "scipy>=1.11" "scikit-learn>=1.3" "networkx>=3.2" \
   "opencv-python-headless>=4.8" "mujoco>=3.1" "matplotlib>=3.7" "torch>=2.1" \
-  "torchvision>=0.16" "ultralytics>=8.3" "ray>=2.9" "transformers>=4.40" "pytest>=8" "hypothesis>=6.100" "ruff>=0.5"
+  "torchvision>=0.16" "ultralytics>=8.3" "ray>=2.9" "transformers>=4.40" "tqdm>=4.60" "gymnasium>=1.0" "pytest>=8" "hypothesis>=6.100" "ruff>=0.5" "mypy>=1.18"
 # The extension, built in release mode and installed editable into the virtualenv.
 (. "$VENV/bin/activate" && maturin develop --release -q --manifest-path crates/eal_py/Cargo.toml)
 echo "setup: done ($VENV)"

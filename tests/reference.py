@@ -1,4 +1,4 @@
-"""Plain-Python references of the Rust kernels, written from ../shared/design.md alone.
+"""Plain-Python references of the Rust kernels, written from docs/design.md alone.
 
 They are slow and obvious on purpose: the property tests compare the Rust core against them.
 """
@@ -11,7 +11,7 @@ from collections import Counter
 
 import numpy as np
 
-# Cell steps of the 8 headings, eighths of a turn clockwise from +i (design.md §2).
+# Cell steps of the 8 headings, eighths of a turn clockwise from +i (docs/design.md §2).
 HEADINGS = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)]
 MOVE_OFFSET = {0: 0, 3: 2, 1: 4, 2: 6}  # MoveAhead, MoveRight, MoveBack, MoveLeft
 

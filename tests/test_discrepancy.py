@@ -1,4 +1,5 @@
-"""Prediction Discrepancy: the pair kernel, the batch kernel, overlap regions (design.md §3)."""
+"""Prediction Discrepancy: the pair kernel, the batch kernel, overlap regions
+(docs/design.md §3)."""
 
 from __future__ import annotations
 

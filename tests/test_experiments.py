@@ -89,3 +89,16 @@ def test_report_on_a_synthetic_results_folder(tmp_path):
     assert "4.5" in table.splitlines()[1] or "4.5" in table  # object annotations 3, 6 -> 4.5
     with pytest.raises(eal.InputError, match="no finished run"):
         make_report(tmp_path / "half")
+
+
+def test_figure_labels_use_the_papers_names():
+    from eal.experiments.report import method_labels
+
+    scores = method_labels(["discrepancy / adaptive", "random / adaptive", "oracle / adaptive"])
+    assert scores == {"discrepancy / adaptive": "Prediction Discrepancy",
+                      "random / adaptive": "Random", "oracle / adaptive": "Oracle"}
+    agents = method_labels(["discrepancy / frontier", "discrepancy / random"])
+    assert agents == {"discrepancy / frontier": "Frontier-Based Exploration",
+                      "discrepancy / random": "Random walk"}
+    mixed = method_labels(["count / sweep", "entropy / adaptive"])
+    assert mixed["count / sweep"] == "Count, Sweep"

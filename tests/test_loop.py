@@ -4,6 +4,7 @@ loop end to end with a real, tiny YOLO."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,7 @@ def test_buffer_moves_of_algorithm_1(tmp_path, resnet_file, score):
         loop = RoundLoop(config, env, det, frames, truths, tmp_path, progress=lambda s: None)
         metrics = loop.run()
     assert [m["round"] for m in metrics] == [0, 1, 2, 3]
+    assert all(0 <= m["score_nonzero_fraction"] <= 1 for m in metrics[1:])
     assert len(loop.trajectory) == 3 * 12  # exactly T steps a round
     assert len(loop.annotated) == 6 and det.retrained_on == [2, 4, 6]
     assert set(loop.annotated) <= set(range(len(loop.buffer)))
@@ -176,3 +178,135 @@ def test_cli_bad_options_exit_2_with_a_message(argv, message, capsys):
 
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_held_out_set_is_the_same_for_every_seed_and_score(tmp_path, monkeypatch):
+    """Paper §IV-C: a house's held-out set is static, independent of the run and the method."""
+    pytest.importorskip("mujoco")
+    import eal.run as run_module
+    from eal.config import PRESETS
+
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    seen = []
+
+    class Captured(Exception):
+        pass
+
+    class FakeDetector:
+        def __init__(self) -> None:
+            self.provenance = {"source": "test"}
+
+    def capture(config, env, detector, eval_frames, eval_truths, out, **kwargs):
+        seen.append((eval_frames.copy(), [t.classes.tolist() for t in eval_truths]))
+        raise Captured
+
+    monkeypatch.setattr(run_module, "suite_detector", lambda *a, **k: FakeDetector())
+    monkeypatch.setattr(run_module, "RoundLoop", capture)
+    base = replace(PRESETS["quick"], eval_frames=3,
+                   detector=replace(PRESETS["quick"].detector, image_size=64))
+    for k, (seed, score, agent) in enumerate([(0, "discrepancy", "adaptive"),
+                                              (7, "random", "frontier")]):
+        with pytest.raises(Captured):
+            run_module.run(replace(base, seed=seed, score=score, agent=agent),
+                           tmp_path / f"run{k}", progress=lambda _: None)
+    (frames_a, classes_a), (frames_b, classes_b) = seen
+    np.testing.assert_array_equal(frames_a, frames_b)
+    assert classes_a == classes_b
+
+
+class SavingFakeDetector(FakeDetector):
+    """A fake whose every retrain writes weights (its version) that ``load`` reads back."""
+
+    def __init__(self, n_classes, folder):
+        super().__init__(n_classes)
+        self.folder = folder
+
+    def retrain(self, data_yaml, tag):
+        super().retrain(data_yaml, tag)
+        self.weights = self.folder / f"{tag}.pt"
+        self.weights.parent.mkdir(parents=True, exist_ok=True)
+        self.weights.write_text(str(self.version))
+
+    def load(self, weights):
+        self.version = int(Path(weights).read_text())
+        self.weights = Path(weights)
+
+
+def _fake_run(out, det, resnet, rounds=3, resume=False, lines=None):
+    config = load_config("quick", overrides={"rounds": rounds, "steps": 6, "annotations": 2,
+                                             "eval_frames": 2, "score": "random",
+                                             "forest_trees": 3, "resnet_weights": resnet})
+    with suite_env(ADAPTATION_HOUSES[0], image_size=64) as env:
+        frames = np.zeros((2, 64, 64, 3), np.uint8)
+        truths = [env.ground_truth()] * 2
+        loop = RoundLoop(config, env, det, frames, truths, out,
+                         progress=(lines.append if lines is not None else lambda s: None))
+        return loop, loop.run(resume=resume)
+
+
+def test_a_damaged_last_checkpoint_falls_back_to_the_previous_round(tmp_path, resnet_file):
+    straight, _ = _fake_run(tmp_path / "straight", SavingFakeDetector(5, tmp_path / "w1"),
+                            resnet_file)
+    out = tmp_path / "broken"
+    _fake_run(out, SavingFakeDetector(5, tmp_path / "w2"), resnet_file)
+    last = out / "state" / "round_03.json"
+    last.write_text(last.read_text()[:40])  # truncated, as by a crash mid-write elsewhere
+    # A wrong answer left in the oracle folder (a class the detector does not have).
+    answer = sorted((out / "oracle").glob("*.json"))[0]
+    saved = json.loads(answer.read_text())
+    saved["classes"] = [-1] * len(saved["classes"]) or [-1]
+    saved["boxes"] = saved["boxes"] or [[0, 0, 1, 1]]
+    answer.write_text(json.dumps(saved))
+    lines: list[str] = []
+    loop, metrics = _fake_run(out, SavingFakeDetector(5, tmp_path / "w3"), resnet_file,
+                              resume=True, lines=lines)
+    assert any("round 3 is damaged" in line for line in lines)
+    assert any("resuming after round 2" in line for line in lines)
+    assert any("not usable" in line and "class id" in line for line in lines)
+    assert [m["round"] for m in metrics] == [0, 1, 2, 3]
+    assert loop.trajectory == straight.trajectory
+    assert sorted(loop.annotated) == sorted(straight.annotated)
+
+
+def test_checkpoints_are_ordered_by_round_number_not_as_text(tmp_path, resnet_file):
+    loop, _ = _fake_run(tmp_path / "run", SavingFakeDetector(5, tmp_path / "w"), resnet_file,
+                        rounds=1)
+    state = json.loads((tmp_path / "run" / "state" / "round_01.json").read_text())
+    for r in (99, 100):  # as text, "round_100" sorts before "round_99"
+        (tmp_path / "run" / "state" / f"round_{r:02d}.json").write_text(
+            json.dumps({**state, "round": r}))
+        (tmp_path / "run" / "weights" / f"round_{r:02d}.pt").write_text("1")
+    assert [r for r, _ in loop._checkpoints()][:2] == [100, 99]
+
+
+def test_a_run_folder_belongs_to_one_run(tmp_path, monkeypatch, capsys):
+    import eal.run as run_module
+    from eal.cli import main
+    from eal.store import RunFolder
+
+    out = tmp_path / "run"
+    with RunFolder(out):  # another run holds the folder
+        assert main(["run", "--out", str(out), "--house", "1000"]) == 2
+        assert "in use by another run" in capsys.readouterr().err
+    (out / "metrics.json").write_text("{}")  # a used folder
+    assert main(["run", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds files" in err and "--overwrite" in err
+
+    class Stop(Exception):
+        pass
+
+    def stop(*args, **kwargs):
+        raise Stop
+
+    monkeypatch.setattr(run_module, "suite_detector", stop)
+    with pytest.raises(Stop):
+        run_module.run(PRESETS["quick"], out, progress=lambda _: None, overwrite=True)
+    assert not (out / "metrics.json").exists() and (out / "config.json").exists()
+
+    # --resume with a config.json edited since the start is refused, naming the setting.
+    saved = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps({**saved, "score": "oracle"}))
+    assert main(["run", "--resume", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "started with other settings" in err and "score 'discrepancy' -> 'oracle'" in err

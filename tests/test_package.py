@@ -71,3 +71,11 @@ def test_exception_hierarchy():
 def test_version():
     assert eal.__version__ == native.__version__
     assert eal.__version__.count(".") == 2
+
+
+def test_native_docstrings_say_what_each_function_does():
+    """help(eal.plan) and the others describe the call itself, not a pointer elsewhere."""
+    for name in ("plan", "discrepancy", "discrepancy_batch", "ccms", "kmedoids", "Lattice",
+                 "Plan", "Forest"):
+        doc = getattr(native, name).__doc__ or ""
+        assert len(doc) > 120 and not doc.lstrip().startswith("See "), name

@@ -1,4 +1,4 @@
-"""eal.Lattice and eal.plan against the plain-Python reference (design.md §2)."""
+"""eal.Lattice and eal.plan against the plain-Python reference (docs/design.md §2)."""
 
 from __future__ import annotations
 

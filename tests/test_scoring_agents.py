@@ -111,3 +111,39 @@ def test_sweep_visits_every_yaw_and_pitch():
         state = lattice.step(state, a)
         seen.add(state)
     assert len(seen) == 32
+
+
+def _frontier_agent(reach):
+    from eal.agents.baselines import FrontierAgent
+
+    lattice = eal.Lattice(reach, 8, 4)
+    ctx = AgentContext(lattice=lattice, camera=Camera(), visited=np.zeros(reach.shape, bool),
+                       buffer_states=lambda: np.zeros(0, np.int64),
+                       feedback=lambda: np.zeros(0), rng=np.random.default_rng(0))
+    return lattice, FrontierAgent(ctx, depth_m=1.5)
+
+
+def test_frontier_does_not_see_through_a_wall():
+    reach = np.ones((9, 9), bool)
+    reach[4, :] = False  # a wall across the whole house at i = 4
+    lattice, agent = _frontier_agent(reach)
+    agent.observe(lattice.index((2, 4, 0, 1)))  # yaw 0 faces +i: the wall
+    assert agent.seen[3, 4] and agent.seen[4, 4]  # up to the wall, and the wall itself
+    assert not agent.seen[5:].any()  # nothing behind it, though within 1.5 m of the cone
+    open_lattice, open_agent = _frontier_agent(np.ones((9, 9), bool))
+    open_agent.observe(open_lattice.index((2, 4, 0, 1)))
+    assert open_agent.seen[5, 4] and open_agent.seen[6, 4]  # without the wall: seen
+
+
+def test_frontier_arrives_facing_the_unseen_space():
+    reach = np.ones((7, 7), bool)
+    lattice, agent = _frontier_agent(reach)
+    agent.seen[:, :4] = True  # the left part is known; the frontier is column 4
+    start = lattice.index((3, 1, 4, 1))  # facing -i
+    actions = agent.plan(start)
+    state = start
+    for a in actions:
+        state = lattice.step(state, a)
+    i, j, yaw, _ = lattice.state(state)
+    assert j == 4 and not agent.seen[i, j]  # a frontier cell ...
+    assert yaw in (1, 2, 3)  # ... reached turned towards +j, the unseen side (yaw 2 is +j)

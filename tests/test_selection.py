@@ -1,4 +1,4 @@
-"""CCMS, k-medoids with fixed medoids, and the two-stage selection (design.md §4)."""
+"""CCMS, k-medoids with fixed medoids, and the two-stage selection (docs/design.md §4)."""
 
 from __future__ import annotations
 
@@ -151,7 +151,38 @@ def test_selection_sizes_and_exclusions():
 def test_selection_with_few_candidates_takes_them_all():
     objects = _objects(4, 3)
     sel = select([0, 1, 2, 3], [0.1, 0.5, 0.5, 0.9], [1], objects, budget=5)
-    assert sel.selected.tolist() == [3, 2, 0]  # ties keep the given order
+    assert sel.selected.tolist() == [3, 2, 0]  # without a seed, ties keep the given order
+
+
+def test_stage_one_breaks_ties_by_the_seed_not_by_collection_order():
+    from eal.selection import stage_one
+
+    candidates = list(range(200))
+    scores = np.zeros(200)
+    scores[[150, 190]] = 1.0  # two frames score; the other 198 tie at zero
+    pools = [stage_one(candidates, scores, [], budget=10, pool_factor=3, seed=s)[0]
+             for s in (0, 0, 1)]
+    np.testing.assert_array_equal(pools[0], pools[1])  # the same seed, the same pool
+    assert not np.array_equal(pools[0], pools[2])
+    for pool in pools:
+        assert pool[:2].tolist() == [150, 190] and len(pool) == 30
+        # Not the earliest frames: the tied part is spread over the whole run.
+        assert pool[2:].tolist() != list(range(28)) and pool[2:].max() > 100
+    ordered, _ = stage_one(candidates, scores, [], budget=10, pool_factor=3)
+    assert ordered[2:].tolist() == list(range(28))
+
+
+def test_select_computes_objects_only_for_the_clustered_frames():
+    asked = []
+    objects = _objects(30, 3)
+
+    def compute(frames):
+        asked.append(list(frames))
+        return {f: objects[f] for f in frames}
+
+    sel = select(list(range(30)), np.arange(30.0), [], compute, budget=2, pool_factor=3,
+                 seed=0)
+    assert len(asked) == 1 and sorted(asked[0]) == sorted(sel.pool.tolist())
 
 
 def test_selection_avoids_frames_like_the_annotated_ones():

@@ -80,6 +80,10 @@ def test_shipped_sweep_files_expand():
     from pathlib import Path
 
     configs = Path(__file__).resolve().parents[1] / "configs"
-    assert len(expand(load_sweep(configs / "sweep-cpu.toml"))) == 20
+    scores = expand(load_sweep(configs / "sweep-cpu.toml"))
+    agents = expand(load_sweep(configs / "sweep-cpu-agents.toml"))
+    assert len(scores) == 45 and len(agents) == 36
+    # The Adaptive agent's Prediction Discrepancy runs are the same runs in both files.
+    assert len({name for name, _ in scores} & {name for name, _ in agents}) == 9
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400

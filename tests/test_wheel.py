@@ -24,6 +24,12 @@ def test_abi3_wheel_installs_and_imports_in_a_fresh_virtualenv(tmp_path):
                    cwd=ROOT, check=True, timeout=900)
     wheels = list((tmp_path / "dist").glob("eal-*.whl"))
     assert len(wheels) == 1 and "abi3" in wheels[0].name
+    assert wheels[0].stat().st_size < 25 * 2**20  # the wheel stays small (weights included)
+    import zipfile
+
+    names = zipfile.ZipFile(wheels[0]).namelist()
+    shipped = [n for n in names if n.startswith("eal/weights/")]
+    assert {Path(n).suffix for n in shipped} == {".pt", ".json"}, shipped
     env_dir = tmp_path / "fresh"
     venv.create(env_dir, with_pip=True)
     python = env_dir / ("Scripts" if os.name == "nt" else "bin") / "python"
@@ -36,6 +42,7 @@ def test_abi3_wheel_installs_and_imports_in_a_fresh_virtualenv(tmp_path):
             "import eal._eal, pathlib; "
             "assert (pathlib.Path(eal.__file__).parent / 'py.typed').exists(); "
             "assert (pathlib.Path(eal.__file__).parent / '_eal.pyi').exists(); "
+            "assert list((pathlib.Path(eal.__file__).parent / 'weights').glob('*.pt')); "
             "print(eal.__version__)")
     out = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True,
                          cwd=tmp_path, timeout=120)

@@ -37,4 +37,15 @@ __all__ = [
     "discrepancy_batch",
     "kmedoids",
     "plan",
+    "pretrain",
 ]
+
+
+def __getattr__(name: str):
+    # eal.pretrain needs torch and ultralytics: imported on first use, so `import eal` stays
+    # light.
+    if name == "pretrain":
+        from eal.pretraining import pretrain
+
+        return pretrain
+    raise AttributeError(f"module 'eal' has no attribute {name!r}")

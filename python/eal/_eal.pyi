@@ -1,15 +1,28 @@
 """Type stubs of the private Rust extension ``eal._eal`` (re-exported by ``eal``)."""
 
 from collections.abc import Sequence
-from typing import Literal
+from typing import Literal, final
 
 import numpy as np
 import numpy.typing as npt
 
+__all__ = [
+    "Forest",
+    "Lattice",
+    "Plan",
+    "__version__",
+    "ccms",
+    "discrepancy",
+    "discrepancy_batch",
+    "kmedoids",
+    "plan",
+]
+
 __version__: str
 
-StateLike = int | tuple[int, int, int, int] | Sequence[int]
+_StateLike = int | tuple[int, int, int, int] | Sequence[int]
 
+@final
 class Forest:
     """A fitted histogram random-forest regressor (the Rust surrogate of the Adaptive agent).
 
@@ -66,6 +79,7 @@ class Forest:
         largest axes whose features are monotone (rows, columns) keep rectangles, the others
         (yaw, pitch) go as bit masks, and each leaf adds its value to its boxes."""
 
+@final
 class Lattice:
     """The state lattice of a house: grid row ``i``, column ``j``, ``yaw``, ``pitch``.
 
@@ -80,7 +94,7 @@ class Lattice:
         n_pitch: at least 1 pitch steps.
     """
 
-    def __init__(self, reachable: npt.ArrayLike, n_yaw: int = 8, n_pitch: int = 4) -> None: ...
+    def __new__(cls, reachable: npt.ArrayLike, n_yaw: int = 8, n_pitch: int = 4) -> Lattice: ...
     @property
     def shape(self) -> tuple[int, int, int, int]: ...
     @property
@@ -95,18 +109,18 @@ class Lattice:
     def n_states(self) -> int: ...
     @property
     def reachable(self) -> npt.NDArray[np.bool_]: ...
-    def index(self, state: StateLike) -> int:
+    def index(self, state: _StateLike) -> int:
         """Flat index of a state (a 4-tuple or a flat index)."""
-    def state(self, index: StateLike) -> tuple[int, int, int, int]:
+    def state(self, index: _StateLike) -> tuple[int, int, int, int]:
         """The 4-tuple ``(i, j, yaw, pitch)`` of a state."""
-    def is_reachable(self, state: StateLike) -> bool: ...
-    def transitions(self, state: StateLike) -> list[tuple[int, int]]:
+    def is_reachable(self, state: _StateLike) -> bool: ...
+    def transitions(self, state: _StateLike) -> list[tuple[int, int]]:
         """The legal ``(action, next_flat_index)`` pairs of a state, in action-id order."""
-    def step(self, state: StateLike, action: int) -> int:
+    def step(self, state: _StateLike, action: int) -> int:
         """The flat index reached by ``action``; the same state when the action is illegal."""
-    def distances(self, start: StateLike) -> npt.NDArray[np.int64]:
+    def distances(self, start: _StateLike) -> npt.NDArray[np.int64]:
         """int64 ``(n_states,)``: fewest actions from ``start`` to each state (-1: unreachable)."""
-    def shortest_path(self, start: StateLike, goal: StateLike) -> list[int]:
+    def shortest_path(self, start: _StateLike, goal: _StateLike) -> list[int]:
         """Action ids of a shortest path (fewest actions); PlanningError when unreachable."""
     def reachable_states(self) -> npt.NDArray[np.int64]:
         """int64 ``(S,)``: flat indices of every state on a reachable cell, ascending."""
@@ -115,6 +129,7 @@ class Lattice:
     def indices_of(self, states: npt.ArrayLike) -> npt.NDArray[np.int64]:
         """int64 ``(K,)`` flat indices of int ``(K, 4)`` states."""
 
+@final
 class Plan:
     """The planner's decision (see :func:`plan`)."""
 
@@ -144,7 +159,7 @@ def plan(
     lattice: Lattice,
     ucb: npt.ArrayLike,
     visited: npt.ArrayLike,
-    start: StateLike,
+    start: _StateLike,
     candidates: int | npt.ArrayLike | Literal["all"] | None = None,
     seed: int | None = None,
 ) -> Plan:

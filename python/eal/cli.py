@@ -45,9 +45,44 @@ def _start(args: argparse.Namespace) -> int:
         else f"{config.agent}-h{config.house}"
     out = Path(args.out) if args.out else Path("runs") / (
         f"{preset}-{config.score}-{where}-s{config.seed}")
-    metrics = run(config, out)
+    metrics = run(config, out, overwrite=args.overwrite)
     first, last = metrics[0]["map50"], metrics[-1]["map50"]
     print(f"mAP50: round 0 {first:.4f} -> round {metrics[-1]['round']} {last:.4f}")
+    return 0
+
+
+PRETRAIN_OPTIONS = {
+    # option: (DetectorConfig field, type, help)
+    "model": ("model", str, "a yaml name (yolov5nu.yaml, yolov5su.yaml, ...) or a .pt"),
+    "image_size": ("image_size", int, "training size in pixels (a multiple of 32)"),
+    "houses": ("pretrain_houses", int, "pretraining houses (at most 64)"),
+    "frames": ("pretrain_frames", int, "frames per pretraining house"),
+    "min_objects": ("pretrain_min_objects", int, "redraw frames showing fewer labelled objects"),
+    "epochs": ("pretrain_epochs", int, "training epochs"),
+    "lr": ("pretrain_lr", float, "initial learning rate (SGD)"),
+    "nbs": ("pretrain_nominal_batch", int, "ultralytics' nominal batch (gradient accumulation)"),
+    "batch": ("batch", int, "batch size"),
+    "device": ("device", str, "cpu, or a CUDA device such as 0"),
+    "seed": ("seed", int, "seeds the frames and the training"),
+}
+
+
+def _pretrain(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from eal.config import load_config
+    from eal.pretraining import describe, pretrain
+
+    detector = load_config(args.preset, args.config).detector
+    changes = {field: getattr(args, option) for option, (field, _, _) in PRETRAIN_OPTIONS.items()
+               if getattr(args, option) is not None}
+    try:
+        detector = replace(detector, **changes)
+    except TypeError as err:  # pragma: no cover - argparse types the options
+        raise EalError(f"pretrain: {err}") from err
+    result = pretrain(detector, out=args.out, eval_frames=args.eval_frames,
+                      evaluate=not args.no_eval, curve_every=args.curve_every)
+    print(f"{result.weights} ({describe(result.card)}); card: {result.card_path}")
     return 0
 
 
@@ -116,7 +151,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="the run directory")
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (its config.json)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in a run directory that already holds files")
     p.set_defaults(handler=_run)
+    pre = sub.add_parser("pretrain", help="pretrain the suite's initial detector (cached, "
+                                          "resumable) and write its model card")
+    pre.add_argument("--preset", default="quick",
+                     help="start from this preset's detector settings (default: quick)")
+    pre.add_argument("--config", default=None,
+                     help="a .json or .toml file of run settings (its [detector] table counts)")
+    for option, (_, kind, text) in PRETRAIN_OPTIONS.items():
+        pre.add_argument(f"--{option.replace('_', '-')}", dest=option, type=kind, default=None,
+                         help=text)
+    pre.add_argument("--eval-frames", type=int, default=200,
+                     help="held-out frames per adaptation house in the card (default: 200)")
+    pre.add_argument("--no-eval", action="store_true",
+                     help="skip the evaluation on the adaptation houses")
+    pre.add_argument("--curve-every", type=int, default=0, metavar="K",
+                     help="keep a checkpoint every K epochs and add the learning curve")
+    pre.add_argument("--out", default=None,
+                     help="also copy the weights and card here (OUT/initial.pt, OUT/card.json)")
+    pre.set_defaults(handler=_pretrain)
     rec = sub.add_parser("record", help="film a replay dataset in an embedded MuJoCo house")
     rec.add_argument("--out", required=True, help="the new dataset's folder")
     rec.add_argument("--house", type=int, default=1000)

@@ -13,10 +13,12 @@ from eal.errors import InputError
 from eal.scoring import SCORES
 from eal.surrogate import SURROGATES
 
-__all__ = ["ENVS", "ORACLES", "PRESETS", "RunConfig", "apply_settings", "load_config",
-           "read_settings"]
+__all__ = ["ENVS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "RunConfig", "apply_settings",
+           "load_config", "read_settings"]
 
 ENVS = ("house", "replay")
+RUN_RECORD_KEYS = ("suite", "initial_detector")
+"""What a run's ``config.json`` records beside its settings (not settings themselves)."""
 ORACLES = ("ground-truth", "owl")
 
 
@@ -111,21 +113,27 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
         """The configuration a run directory's ``config.json`` holds (checked as a file is)."""
-        data = {k: v for k, v in data.items() if k != "suite"}
+        data = {k: v for k, v in data.items() if k not in RUN_RECORD_KEYS}
         return _merge(PRESETS["quick"], data, "config.json")
 
 
+QUICK_DETECTOR = DetectorConfig(
+    model="yolov5nu.yaml", image_size=320, pretrain_houses=64, pretrain_frames=30,
+    pretrain_min_objects=1, pretrain_epochs=24, pretrain_lr=0.01, pretrain_nominal_batch=16,
+    retrain_epochs=30, retrain_lr=0.01, retrain_warmup_epochs=0.0, retrain_nominal_batch=16,
+    retrain_freeze=10, batch=16)
+"""The quick preset's detector: the recipe of the weights shipped with the package
+(``eal/weights/``), so that a fresh install needs no pretraining (docs/benchmarks.md)."""
+
 PRESETS: dict[str, RunConfig] = {
-    # Sized for a 2-core CPU: a small detector from scratch at 320 px, a short budget, and an
-    # adaptation that keeps the backbone frozen (docs/benchmarks.md: what was measured).
-    "quick": RunConfig(
-        rounds=3, steps=100, annotations=20, eval_frames=60, house=1000,
-        detector=DetectorConfig(model="yolov5nu.yaml", image_size=320, pretrain_houses=8,
-                                pretrain_frames=20, pretrain_min_objects=1,
-                                pretrain_epochs=30, pretrain_lr=0.01,
-                                retrain_epochs=30, retrain_lr=0.01, retrain_warmup_epochs=0.0,
-                                retrain_nominal_batch=16, retrain_freeze=10, batch=16),
-    ),
+    # Sized for a 2-core CPU: a small detector pretrained from scratch at 320 px on all 64
+    # pretraining houses (shipped with the package), a short budget, and an adaptation that
+    # keeps the backbone frozen (docs/benchmarks.md: what was measured).
+    # 40 annotations a round (the paper: 20 over 10 rounds): retrained from the initial
+    # weights, this detector needs about 100 annotated frames before it gains on its house
+    # (60: -0.18 mAP50, 120: +0.10; docs/benchmarks.md), and 3 rounds keep a run in minutes.
+    "quick": RunConfig(rounds=3, steps=200, annotations=40, eval_frames=200, house=1000,
+                       detector=QUICK_DETECTOR),
     # The paper's real-robot budget (R = 5 rounds of 10 recorded trajectories, A = 20, 640 px,
     # YOLOv5m pretrained 100 epochs at lr 0.05): a GPU machine and a replay dataset.
     "robot": RunConfig(
@@ -134,12 +142,16 @@ PRESETS: dict[str, RunConfig] = {
                                 pretrain_lr=0.05, retrain_epochs=50, retrain_lr=0.02, batch=16,
                                 device="0"),
     ),
-    # The paper's budget (R = 10, T = 400, A = 20, 640 px, 50 epochs): a GPU machine.
+    # The paper's budget (R = 10, T = 400, A = 20, 640 px; adaptation 50 epochs at lr 0.02)
+    # on a GPU machine. The paper fine-tunes COCO weights for 50 epochs at lr 0.002; from
+    # scratch that rate does not learn, so the preset pretrains 100 epochs at the from-scratch
+    # rate of the quick recipe (lr 0.01, every batch an optimiser step).
     "paper": RunConfig(
         rounds=10, steps=400, annotations=20, eval_frames=1000, house=1000,
         detector=DetectorConfig(model="yolov5su.yaml", image_size=640, pretrain_houses=64,
-                                pretrain_frames=100, pretrain_epochs=50, pretrain_lr=0.002,
-                                retrain_epochs=50, retrain_lr=0.02, batch=16, device="0"),
+                                pretrain_frames=100, pretrain_epochs=100, pretrain_lr=0.01,
+                                pretrain_nominal_batch=16, retrain_epochs=50, retrain_lr=0.02,
+                                batch=16, device="0"),
     ),
 }
 
@@ -173,10 +185,13 @@ def read_settings(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"config: file {str(path)!r} does not exist")
-    text = path.read_text()
     try:
+        text = path.read_text()
         if path.suffix == ".toml":
-            import tomllib  # Python >= 3.11
+            try:
+                import tomllib  # Python >= 3.11
+            except ImportError:  # Python 3.10: the same parser as a package
+                import tomli as tomllib
 
             data = tomllib.loads(text)
         else:

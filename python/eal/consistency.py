@@ -1,6 +1,6 @@
 """Spatial consistency: the Prediction Discrepancy of every frame of a collection buffer.
 
-Paper §III-B, design.md §3.
+Paper §III-B, docs/design.md §3.
 
 A frame's score is the mean pair discrepancy over its *visited neighbours*: frames at states
 one lattice action away. Each unordered neighbour pair is scored once, by the Rust batch

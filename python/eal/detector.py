@@ -1,4 +1,4 @@
-"""The ultralytics YOLO detector, fully offline (design.md §5).
+"""The ultralytics YOLO detector, fully offline (docs/design.md §5).
 
 - The initial model is built from a yaml name (``yolov5nu.yaml``, ``yolov5su.yaml``, ...:
   ultralytics builds the anchor-free "v5u" variants, not the paper's anchor-based YOLOv5) or
@@ -26,13 +26,26 @@ from eal.detections import Detections
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
 
-__all__ = ["Detector", "DetectorConfig", "cache_dir", "prepare_ultralytics", "write_yolo_dataset"]
+__all__ = ["Detector", "DetectorConfig", "cache_dir", "file_sha256", "prepare_ultralytics",
+           "write_yolo_dataset"]
+
+TRAIN_AUGMENTATION = {"mosaic": 1.0, "fliplr": 0.5, "scale": 0.5}
+"""The augmentation of every eal training (ultralytics' names; its other defaults apply)."""
 
 
 def cache_dir() -> Path:
     """Where pretrained detectors and datasets are cached (``$EAL_CACHE``, default
     ``~/.cache/eal``)."""
     return Path(os.environ.get("EAL_CACHE", Path.home() / ".cache" / "eal"))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file, hex (what eal records beside every weight file it caches)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def prepare_ultralytics() -> None:
@@ -54,6 +67,28 @@ def prepare_ultralytics() -> None:
         if not (fonts / name).exists() and source.exists():
             shutil.copyfile(source, fonts / name)
     hide_triton_without_gpu()
+    global _TORCH_THREADS
+    if _TORCH_THREADS is None:
+        import torch
+
+        _TORCH_THREADS = torch.get_num_threads()
+
+
+_TORCH_THREADS: int | None = None
+"""torch's thread count before ultralytics first changes it (see :func:`_keep_threads`)."""
+
+
+def _keep_threads(trainer) -> None:
+    """Gives torch back the threads it had before ultralytics chose a device.
+
+    ultralytics' ``select_device`` sets torch's threads to ``cpu_count - 1`` for a CPU
+    training: one thread on a 2-core machine, which halves every training and, as the setting
+    is global, every later prediction of the process.
+    """
+    import torch
+
+    if _TORCH_THREADS is not None and torch.get_num_threads() != _TORCH_THREADS:
+        torch.set_num_threads(_TORCH_THREADS)
 
 
 @dataclass(frozen=True)
@@ -65,12 +100,20 @@ class DetectorConfig:
             ``yolov5lu.yaml``) or the path of a local ``.pt`` file.
         image_size: training and inference size in pixels.
         conf: the confidence threshold of the predictions (paper: 0.2).
-        nms_iou: IoU threshold of NMS.
+        nms_iou: IoU threshold of NMS (YOLOv5's 0.45, which the paper's detector uses;
+            ultralytics' own default is 0.7).
         pretrain_houses, pretrain_frames: frames per house (paper: 100 in each of 64 houses).
         pretrain_min_objects: redraw a random pretraining frame (up to 20 times) until it shows
             this many labelled objects (paper: 0, frames are plain random; the CPU preset uses 1
             so that a short pretraining from scratch sees objects in every frame).
-        pretrain_epochs, pretrain_lr: paper: 50 epochs at 0.002 (from COCO weights).
+        pretrain_epochs, pretrain_lr: paper: 50 epochs at 0.002 (from COCO weights; from
+            scratch eal uses 0.01, see the presets).
+        pretrain_nominal_batch: ultralytics' ``nbs`` for pretraining (its default: 64; the
+            quick preset's 16 makes every batch an optimiser step, measured in
+            docs/benchmarks.md).
+        pretrain_save_period: keep a checkpoint every this many epochs (0: only the last);
+            ``eal pretrain --curve-every`` uses it for the learning curve. It does not change
+            the weights, so it is not part of the cache key.
         retrain_epochs, retrain_lr: adaptation (paper: lr 0.02).
         retrain_warmup_epochs: ultralytics' warmup of the adaptation (its default: 3); with a
             few annotated frames there are few iterations, and the warmup's bias learning rate
@@ -87,12 +130,14 @@ class DetectorConfig:
     model: str = "yolov5nu.yaml"
     image_size: int = 640
     conf: float = 0.2
-    nms_iou: float = 0.7
+    nms_iou: float = 0.45
     pretrain_houses: int = 64
     pretrain_frames: int = 100
     pretrain_min_objects: int = 0
     pretrain_epochs: int = 50
     pretrain_lr: float = 0.002
+    pretrain_nominal_batch: int = 64
+    pretrain_save_period: int = 0
     retrain_epochs: int = 50
     retrain_lr: float = 0.02
     retrain_warmup_epochs: float = 3.0
@@ -117,6 +162,8 @@ class DetectorConfig:
             ("retrain_lr", self.retrain_lr > 0, "> 0"),
             ("batch", self.batch >= 1, ">= 1"),
             ("retrain_nominal_batch", self.retrain_nominal_batch >= 1, ">= 1"),
+            ("pretrain_nominal_batch", self.pretrain_nominal_batch >= 1, ">= 1"),
+            ("pretrain_save_period", self.pretrain_save_period >= 0, ">= 0"),
             ("retrain_warmup_epochs", self.retrain_warmup_epochs >= 0, ">= 0"),
             ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
         ]
@@ -129,11 +176,27 @@ class DetectorConfig:
         if self.model.endswith(".pt") and not Path(self.model).is_file():
             raise InputError(f"detector: weights file {self.model!r} does not exist")
 
+    def check_model(self) -> None:
+        """Raises :class:`eal.InputError` when ``model`` names no ultralytics model yaml (a
+        local yaml file, or one that ultralytics ships). Imports ultralytics: called when a
+        detector is built, not when a configuration is read."""
+        if self.model.endswith(".pt") or Path(self.model).is_file():
+            return
+        prepare_ultralytics()
+        from ultralytics.nn.tasks import yaml_model_load
+
+        try:
+            yaml_model_load(self.model)
+        except Exception as err:
+            raise InputError(f"detector: unknown model {self.model!r}: ultralytics has no such "
+                             f"yaml (e.g. yolov5nu.yaml, yolov5su.yaml, yolov8n.yaml)") from err
+
     def key(self, class_names: Sequence[str], extra: str = "") -> str:
         """A hash naming the pretrained weights of this configuration (of the fields that
         pretraining reads, so that changing the adaptation keeps the cache)."""
         fields = {k: v for k, v in asdict(self).items()
-                  if not k.startswith("retrain_") and k not in ("conf", "nms_iou", "device")}
+                  if not k.startswith("retrain_")
+                  and k not in ("conf", "nms_iou", "device", "pretrain_save_period")}
         blob = json.dumps([fields, list(class_names), extra], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -164,6 +227,26 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
     entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
     data.write_text(f"path: {root.resolve()}\ntrain: images\nval: images\nnames:\n{entries}")
     return data
+
+
+def _losses(trainer) -> dict[str, float]:
+    """The epoch's mean training losses by name (ultralytics keeps a dict or a tensor)."""
+    tloss = trainer.tloss
+    if tloss is None:
+        return {}
+    if isinstance(tloss, dict):
+        return {str(k).removesuffix("_loss"): float(v) for k, v in tloss.items()}
+    names = getattr(trainer, "loss_names", None) or ("box", "cls", "dfl")
+    return {str(n).removesuffix("_loss"): float(v)
+            for n, v in zip(names, tloss.reshape(-1).tolist(), strict=False)}
+
+
+def _read_record(path: Path) -> dict:
+    try:
+        value = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+    return value if isinstance(value, dict) else {}
 
 
 class _SkippedValidation:
@@ -206,6 +289,7 @@ class Detector:
         if not class_names:
             raise InputError("detector: no class names")
         prepare_ultralytics()
+        config.check_model()
         self.config = config
         self.class_names = list(class_names)
         self.workdir = Path(workdir)
@@ -214,6 +298,8 @@ class Detector:
         self._model = None
         self.weights: Path | None = None
         self.initial_weights: Path | None = None
+        self.key: str | None = None
+        self.provenance: dict = {}
 
     # ----------------------------------------------------------------- weights
 
@@ -233,35 +319,91 @@ class Detector:
         return out
 
     def pretrain(self, make_dataset: Callable[[Path], Path],
-                 progress: Callable[[str], None] | None = None) -> Path:
-        """Pretrains once per configuration and caches the weights.
+                 progress: Callable[[str], None] | None = None, *,
+                 shipped: Callable[[str], tuple[Path | None, str]] | None = None) -> Path:
+        """The initial weights of this configuration, cached by :meth:`DetectorConfig.key`.
+
+        In order: the cached weights (when their SHA-256 is the one recorded beside them);
+        else the weights ``shipped(key)`` offers (the package's own, see :mod:`eal.pretraining`);
+        else a pretraining now, in the cache folder, resumed from its last finished epoch
+        when an earlier one was interrupted. :attr:`provenance` says which, and why.
 
         Args:
             make_dataset: writes the pretraining YOLO dataset into the given folder and
-                returns its ``data.yaml`` (called only on a cache miss).
+                returns its ``data.yaml`` (called only when training); its ``cache_key``
+                attribute names the data (part of the key).
+            shipped: given the key, returns prebuilt weights (or None) and why.
 
         Returns:
             The cached initial weights, also loaded as the current model.
         """
         key = self.config.key(self.class_names, getattr(make_dataset, "cache_key", ""))
-        cached = cache_dir() / "detectors" / key / "initial.pt"
+        self.key = key
+        folder = cache_dir() / "detectors" / key
+        cached = folder / "initial.pt"
+        record = folder / "initial.json"
+        say = progress or (lambda _line: None)
+        provenance: dict = {"key": key, "weights": str(cached)}
+        if cached.exists():
+            recorded = _read_record(record)
+            if recorded.get("sha256") == file_sha256(cached):
+                provenance.update(source="cache", reason="cached by an earlier run",
+                                  trained_as=recorded.get("source"))
+            else:
+                say(f"cached detector {key} does not match its recorded SHA-256: replaced")
+                cached.unlink()
         if not cached.exists():
-            if self.config.pretrain_epochs > 0 and self.config.pretrain_frames > 0:
-                if progress:
-                    progress(f"pretraining detector {key} (cached afterwards)")
+            found, why = shipped(key) if shipped is not None else (None, "")
+            if found is not None:
+                weights, source = Path(found), "shipped"
+                say(f"initial detector: {why}")
+            elif self.config.pretrain_epochs > 0 and self.config.pretrain_frames > 0:
+                if why:
+                    say(f"initial detector: {why}; pretraining instead")
+                say(f"pretraining detector {key} (cached afterwards)")
                 data = make_dataset(cache_dir() / "datasets" / f"pretrain-{key}")
                 # A yaml builds its head for the dataset's classes; a .pt keeps what matches.
                 weights = self._train(self.config.model, data, self.config.pretrain_epochs,
-                                      self.config.pretrain_lr, f"pretrain-{key}")
+                                      self.config.pretrain_lr, "train",
+                                      nominal_batch=self.config.pretrain_nominal_batch,
+                                      project=folder, resume=True,
+                                      save_period=self.config.pretrain_save_period)
+                source = "pretrained"
             else:
-                weights = self.build()
-            cached.parent.mkdir(parents=True, exist_ok=True)
+                weights, source = self.build(), "untrained"
+            folder.mkdir(parents=True, exist_ok=True)
             tmp = cached.with_suffix(".tmp")
             shutil.copyfile(weights, tmp)
             os.replace(tmp, cached)
+            from eal.store import write_json
+
+            write_json(record, {"sha256": file_sha256(cached), "source": source,
+                                "reason": why or None, "from": str(weights)})
+            provenance.update(source=source, reason=why or None)
+        self.provenance = provenance
         self.initial_weights = cached
         self.load(cached)
         return cached
+
+    @staticmethod
+    def training_log(folder: Path) -> list[dict]:
+        """The per-epoch log of the training in ``folder/train`` (epoch, losses, elapsed
+        seconds across resumes), as :meth:`pretrain` wrote it."""
+        path = Path(folder) / "train" / "epochs.jsonl"
+        if not path.exists():
+            return []
+        by_epoch: dict[int, dict] = {}
+        for line in path.read_text().splitlines():
+            if line.strip():
+                entry = json.loads(line)
+                by_epoch[int(entry["epoch"])] = entry  # a resumed epoch: its last run counts
+        return [by_epoch[e] for e in sorted(by_epoch)]
+
+    def train_settings(self, epochs: int, lr: float) -> dict:
+        """The ultralytics arguments that every eal training fixes (for model cards)."""
+        return {"epochs": epochs, "lr0": lr, "optimizer": "SGD", "imgsz": self.config.image_size,
+                "batch": self.config.batch, "amp": False, "workers": 0, "deterministic": True,
+                "close_mosaic": max(0, min(10, epochs // 4)), **TRAIN_AUGMENTATION}
 
     def load(self, weights: Path) -> None:
         """Loads ``.pt`` weights as the current model."""
@@ -294,31 +436,75 @@ class Detector:
         return weights
 
     def _train(self, init: str | Path, data_yaml: Path, epochs: int, lr: float, tag: str,
-               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0) -> Path:
+               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0, *,
+               project: Path | None = None, resume: bool = False,
+               save_period: int = 0) -> Path:
+        """One ultralytics training into ``project/tag`` (default: ``workdir/train/tag``);
+        returns its ``last.pt``. With ``resume``, an unfinished training found there
+        continues from its last epoch; a finished one is returned as it is."""
+        import time
+
         from ultralytics import YOLO
 
-        model = YOLO(str(init))
+        project = Path(project) if project is not None else self.workdir / "train"
+        run_dir = project / tag
+        last = run_dir / "weights" / "last.pt"
+        done = run_dir / "finished.json"
+        log = run_dir / "epochs.jsonl"
+        if resume and done.exists() and last.exists():
+            return last
+        resuming = resume and last.exists()
+        if not resuming:
+            log.unlink(missing_ok=True)
+        model = YOLO(str(last if resuming else init))
+        model.add_callback("on_pretrain_routine_start", _keep_threads)
         model.add_callback("on_pretrain_routine_end", _skip_validation)
-        if self.progress is not None:
-            report = self.progress
+        earlier = ([json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+                   if resuming and log.exists() else [])
+        offset = float(earlier[-1]["elapsed_s"]) if earlier else 0.0
+        started = time.perf_counter()
+        report = self.progress
 
-            def epoch_done(trainer) -> None:
-                report(f"  {tag}: epoch {trainer.epoch + 1}/{trainer.epochs}")
+        def epoch_done(trainer) -> None:
+            elapsed = offset + time.perf_counter() - started
+            epoch, total = trainer.epoch + 1, trainer.epochs
+            losses = _losses(trainer)
+            if resume:
+                run_dir.mkdir(parents=True, exist_ok=True)
+                with open(log, "a") as fh:
+                    fh.write(json.dumps({"epoch": epoch, "elapsed_s": round(elapsed, 2),
+                                         "loss": losses}) + "\n")
+            if report is not None:
+                done_here = epoch - (trainer.start_epoch or 0)
+                left = (time.perf_counter() - started) / max(done_here, 1) * (total - epoch)
+                loss = ", ".join(f"{n} {v:.3f}" for n, v in losses.items())
+                report(f"  {tag}: epoch {epoch}/{total} ({loss}; {elapsed:.0f} s, "
+                       f"~{left:.0f} s left)")
 
-            model.add_callback("on_train_epoch_end", epoch_done)
-        model.train(
-            data=str(data_yaml), epochs=epochs, imgsz=self.config.image_size,
-            batch=self.config.batch, lr0=lr, optimizer="SGD", device=self.config.device,
-            workers=0, val=False, plots=False, amp=False, mosaic=1.0, fliplr=0.5, scale=0.5,
-            seed=self.config.seed, deterministic=True, project=str(self.workdir / "train"),
-            name=tag, exist_ok=True, verbose=False, pretrained=True,
-            close_mosaic=max(0, min(10, epochs // 4)), warmup_epochs=warmup_epochs,
-            nbs=nominal_batch, freeze=freeze or None,
-        )
+        model.add_callback("on_train_epoch_end", epoch_done)
+        settings = self.train_settings(epochs, lr)
+        if resuming:
+            if report is not None:
+                report(f"  {tag}: resuming the interrupted training from {last}")
+            model.train(resume=True, data=str(data_yaml), workers=0, plots=False, val=False)
+        else:
+            model.train(
+                data=str(data_yaml), epochs=epochs, imgsz=settings["imgsz"],
+                batch=settings["batch"], lr0=lr, optimizer="SGD", device=self.config.device,
+                workers=0, val=False, plots=False, amp=False, seed=self.config.seed,
+                deterministic=True, project=str(project), name=tag, exist_ok=True,
+                verbose=False, pretrained=True, close_mosaic=settings["close_mosaic"],
+                warmup_epochs=warmup_epochs, nbs=nominal_batch, freeze=freeze or None,
+                save_period=save_period if save_period > 0 else -1, **TRAIN_AUGMENTATION,
+            )
         trainer = model.trainer
         last = Path(trainer.save_dir) / "weights" / "last.pt"
         if not last.exists():
             raise EalError(f"detector: training {tag} wrote no weights in {trainer.save_dir}")
+        if resume:
+            from eal.store import write_json
+
+            write_json(done, {"epochs": epochs})
         return last
 
     # ----------------------------------------------------------------- inference

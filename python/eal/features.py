@@ -1,4 +1,4 @@
-"""Frozen encoder features of predicted boxes, for CCMS (design.md §4).
+"""Frozen encoder features of predicted boxes, for CCMS (docs/design.md §4).
 
 The paper uses a frozen ResNet. Its pretrained weights cannot be downloaded here, so
 :func:`make_encoder` uses them when a local file is given and otherwise falls back on the

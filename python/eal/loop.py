@@ -9,6 +9,7 @@ buffer once the oracle has labelled them.
 from __future__ import annotations
 
 import itertools
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ from eal.envs.protocol import Environment, GroundTruth
 from eal.evaluation import class_entropy, f1_score
 from eal.features import make_encoder
 from eal.scoring import ScoringContext, score
-from eal.selection import FrameObjects, select, stage_one
+from eal.selection import FrameObjects, select
 from eal.store import atomic_write_bytes, read_json, write_csv, write_json
 
 __all__ = ["ActiveLearningRounds", "CollectionBuffer", "RoundLoop"]
@@ -187,7 +188,7 @@ class ActiveLearningRounds:
             t0 = time.perf_counter()
             map50, ap50 = self._evaluate()
             self._record(0, map50, ap50, [], float("nan"),
-                         {"evaluate": time.perf_counter() - t0})
+                         {"evaluate": time.perf_counter() - t0}, float("nan"))
             self.progress(f"round 0: mAP50 {map50:.4f} (initial model)")
             self._save_weights(0)
             self._checkpoint(0)
@@ -205,10 +206,7 @@ class ActiveLearningRounds:
             t = time.perf_counter()
             candidates = self._unannotated()
             scores = self._scores(candidates)
-            pool, _ = stage_one(candidates, scores, list(self.annotated), cfg.annotations,
-                                cfg.pool_factor)
-            frames = sorted(set(pool.tolist()) | set(self.annotated))
-            selection = select(candidates, scores, list(self.annotated), self._objects(frames),
+            selection = select(candidates, scores, list(self.annotated), self._objects,
                                cfg.annotations, pool_factor=cfg.pool_factor,
                                seed=int(self.rng.integers(2**63)))
             chosen = [int(f) for f in selection.selected]
@@ -236,7 +234,8 @@ class ActiveLearningRounds:
             t = time.perf_counter()
             map50, ap50 = self._evaluate()
             times["evaluate"] = time.perf_counter() - t
-            self._record(r, map50, ap50, labels, f1, times)
+            self._record(r, map50, ap50, labels, f1, times,
+                         float(np.mean(scores > 0)) if len(scores) else float("nan"))
             self._save_weights(r)
             self._checkpoint(r)
             self.progress(f"round {r}: mAP50 {map50:.4f}, {len(chosen)} frames annotated, "
@@ -253,9 +252,12 @@ class ActiveLearningRounds:
         for f in frames:
             path = folder / f"frame_{f:06d}.json"
             if path.exists():
-                saved = read_json(path)
-                answers[f] = GroundTruth(np.asarray(saved["boxes"], np.float32).reshape(-1, 4),
-                                         np.asarray(saved["classes"], np.int64))
+                answer, problem = self._saved_answer(f, path)
+                if answer is not None:
+                    answers[f] = answer
+                else:
+                    self.progress(f"oracle: the saved answer for frame {f} is not usable "
+                                  f"({problem}); asking again")
         missing = [f for f in frames if f not in answers]
         if missing:
             for f, gt in zip(missing, self.oracle(missing), strict=True):
@@ -264,6 +266,28 @@ class ActiveLearningRounds:
                             "classes": gt.classes})
                 answers[f] = gt
         return [answers[f] for f in frames]
+
+    def _saved_answer(self, frame: int, path: Path) -> tuple[GroundTruth | None, str]:
+        """A saved oracle answer, checked: readable, about this frame (its id and its
+        record, e.g. the state), finite boxes with x0 <= x1 and y0 <= y1, known classes."""
+        try:
+            saved = read_json(path)
+            if not isinstance(saved, dict) or saved.get("frame") != frame:
+                return None, "it is about another frame"
+            record = json.loads(json.dumps(self._frame_record(frame)))
+            if any(saved.get(k) != v for k, v in record.items()):
+                return None, "it was given for another view of this frame id"
+            boxes = np.asarray(saved["boxes"], np.float32).reshape(-1, 4)
+            classes = np.asarray(saved["classes"], np.int64).reshape(-1)
+        except (OSError, ValueError, TypeError, KeyError) as err:
+            return None, f"unreadable: {err}"
+        if len(boxes) != len(classes):
+            return None, f"{len(boxes)} boxes for {len(classes)} classes"
+        if not np.isfinite(boxes).all() or (boxes[:, 2:] < boxes[:, :2]).any():
+            return None, "a box is not finite or has a negative size"
+        if len(classes) and (classes.min() < 0 or classes.max() >= len(self.detector.class_names)):
+            return None, "a class id is outside the detector's classes"
+        return GroundTruth(boxes, classes), ""
 
     def _checkpoint(self, r: int) -> None:
         """Everything a resumed run needs, at the end of round ``r``: the buffer's states and
@@ -299,13 +323,42 @@ class ActiveLearningRounds:
                                data["probs"][a:b])
                     for a, b in itertools.pairwise(offsets)]
 
+    def _checkpoints(self) -> list[tuple[int, dict]]:
+        """The intact round checkpoints, newest first: a damaged one (unreadable, of another
+        round than its name, or whose weights are missing) is skipped, and said."""
+        found = []
+        for path in (self.out / "state").glob("round_*.json"):
+            number = path.stem.removeprefix("round_")
+            if number.isdigit():
+                found.append((int(number), path))  # numerically: round_100 after round_99
+        intact = []
+        for r, path in sorted(found, reverse=True):
+            try:
+                state = read_json(path)
+                problem = None
+                if not isinstance(state, dict) or state.get("round") != r:
+                    problem = "it names another round"
+                elif not {"buffer_states", "annotated", "rng", "class_ap",
+                          "metrics"} <= state.keys():
+                    problem = "fields are missing"
+                elif r > 0 and not (self.out / "weights" / f"round_{r:02d}.pt").is_file():
+                    problem = "its weights are missing"
+            except (OSError, ValueError) as err:
+                problem = f"unreadable: {err}"
+            if problem is None:
+                intact.append((r, state))
+            else:
+                self.progress(f"resume: the checkpoint of round {r} is damaged ({problem}); "
+                              f"falling back to an earlier round")
+        return intact
+
     def _restore(self) -> int | None:
-        """The last finished round, with the loop's state as it was then (None: no round)."""
-        saved = sorted((self.out / "state").glob("round_*.json"))
-        if not saved:
+        """The last intact finished round, with the loop's state as it was then (None: no
+        round)."""
+        intact = self._checkpoints()
+        if not intact:
             return None
-        state = read_json(saved[-1])
-        r = int(state["round"])
+        r, state = intact[0]
         if r > 0:
             self.detector.load(self.out / "weights" / f"round_{r:02d}.pt")
         self._restore_buffer(state)
@@ -326,7 +379,9 @@ class ActiveLearningRounds:
     # ------------------------------------------------------------------ records
 
     def _record(self, r: int, map50: float, ap50: np.ndarray, labels: list[GroundTruth],
-                f1: float, times: dict[str, float]) -> None:
+                f1: float, times: dict[str, float], nonzero: float) -> None:
+        """One row of metrics; ``nonzero`` is the fraction of this round's candidates whose
+        score was above 0 (a score that is 0 almost everywhere leaves stage 1 to ties)."""
         all_classes = np.concatenate([g.classes for g in self.annotated.values()]) \
             if self.annotated else np.zeros(0, np.int64)
         row = {
@@ -335,6 +390,7 @@ class ActiveLearningRounds:
             "object_annotations": sum(len(g) for g in labels),
             "object_annotations_total": len(all_classes),
             "class_entropy_bits": class_entropy(all_classes), "f1_annot": f1,
+            "score_nonzero_fraction": nonzero,
             **{f"time_{k}_s": v for k, v in times.items()},
         }
         self.metrics.append({**row, "ap50": ap50.tolist()})

@@ -1,4 +1,4 @@
-"""Overlap regions between consecutive frames (design.md §3).
+"""Overlap regions between consecutive frames (docs/design.md §3).
 
 In the simulator the region comes from the action alone, through a pinhole camera and an
 assumed scene depth; on a real robot it comes from a homography between the two images

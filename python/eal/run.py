@@ -2,60 +2,28 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from eal.config import RunConfig
-from eal.detector import Detector, cache_dir, write_yolo_dataset
-from eal.envs.suite import (
-    PRETRAINING_HOUSES,
-    SUITE_VERSION,
-    house_fingerprint,
-    make_eval_set,
-    suite_class_names,
-    suite_env,
-)
+from eal.envs.suite import SUITE_VERSION, static_eval_set, suite_env
 from eal.errors import InputError
 from eal.loop import RoundLoop
-from eal.store import write_json
+from eal.pretraining import suite_detector
+from eal.store import RunFolder, read_json, write_json
 
-__all__ = ["pretraining_dataset", "resume", "run", "run_rounds"]
+__all__ = ["check_same_config", "record_initial_detector", "resume", "run", "run_rounds"]
 
 
-def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
-                        min_objects: int = 0) -> Callable[[Path], Path]:
-    """A function writing the pretraining set: random frames of the first ``houses``
-    pretraining houses with their labels (paper: 100 frames in each of 64 houses); a frame
-    with fewer than ``min_objects`` labelled objects is redrawn, up to 20 times."""
-    if houses > len(PRETRAINING_HOUSES):
-        raise InputError(f"pretraining: at most {len(PRETRAINING_HOUSES)} houses, got {houses}")
-
-    def make(root: Path) -> Path:
-        from tqdm.auto import tqdm
-
-        frames, truths = [], []
-        for house in tqdm(PRETRAINING_HOUSES[:houses], desc="pretraining frames", leave=False):
-            with suite_env(house, image_size=image_size) as env:
-                rng = np.random.default_rng([seed, house])
-                states = env.lattice.reachable_states()
-                for _ in range(frames_per_house):
-                    for _try in range(20):
-                        obs = env.teleport(int(states[rng.integers(len(states))]))
-                        truth = env.ground_truth()
-                        if len(truth) >= min_objects:
-                            break
-                    frames.append(obs.rgb)
-                    truths.append(truth)
-        return write_yolo_dataset(root, frames, truths, suite_class_names())
-
-    # The houses' fingerprints: a generator change is a cache miss, never stale weights.
-    layouts = ",".join(house_fingerprint(h) for h in PRETRAINING_HOUSES[:houses])
-    key = f"{SUITE_VERSION}:{houses}:{frames_per_house}:{seed}:{min_objects}:{layouts}"
-    make.cache_key = key  # type: ignore[attr-defined]
-    return make
+def record_initial_detector(out: Path, detector) -> None:
+    """Adds where the run's initial detector came from (``detector.provenance``: cache,
+    shipped, pretrained or untrained, and why) to the run's ``config.json``."""
+    path = Path(out) / "config.json"
+    saved = read_json(path) if path.exists() else {}
+    saved["initial_detector"] = detector.provenance
+    write_json(path, saved)
 
 
 def run_rounds(loop, out: Path, progress: Callable[[str], None], resume: bool) -> list[dict]:
@@ -82,32 +50,75 @@ def run_rounds(loop, out: Path, progress: Callable[[str], None], resume: bool) -
 
 
 def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
-        resume: bool = False) -> list[dict]:
+        resume: bool = False, overwrite: bool = False) -> list[dict]:
     """Runs ``config`` into the run directory ``out`` and returns the per-round metrics.
 
     ``config.env`` picks the path: ``house`` (a house of the embedded suite) or ``replay``
     (recorded trajectories, :func:`eal.robot.run_replay`). With ``resume``, continues the
-    interrupted run in ``out`` (same configuration) from its last finished round; the result
-    is the same as an uninterrupted run's.
+    interrupted run in ``out`` from its last finished round; the result is the same as an
+    uninterrupted run's, and ``config`` must be the configuration the run started with.
+
+    The run holds ``out`` locked while it writes (a second run on it is refused). A fresh run
+    needs an empty (or new) folder; ``overwrite`` empties a used one first.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
+    with RunFolder(out) as folder:
+        if resume:
+            check_same_config(out, config)
+        else:
+            if folder.leftovers():
+                if not overwrite:
+                    raise InputError(
+                        f"run: {str(out)!r} already holds files (a run?); continue it with "
+                        f"--resume {out}, or start afresh with --overwrite")
+                progress(f"run: emptying {out} (--overwrite)")
+                folder.clear()
+            write_json(out / "config.json", {"suite": SUITE_VERSION, **config.to_dict()})
+            write_json(out / STARTED_CONFIG, config.to_dict())
+        return _run_locked(config, out, progress, resume)
+
+
+STARTED_CONFIG = "state/started_config.json"
+"""A run's configuration as it started: ``--resume`` refuses a ``config.json`` edited since."""
+
+
+def _flatten(value: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(value, dict):
+        out: dict[str, object] = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out
+    return {prefix.rstrip("."): value}
+
+
+def check_same_config(out: Path, config: RunConfig) -> None:
+    """Raises :class:`eal.InputError` naming every setting in which ``config`` differs from
+    the configuration that started the run in ``out``."""
+    path = Path(out) / STARTED_CONFIG
+    if not path.exists():
+        return  # a run made before eal recorded it: nothing to compare with
+    started = _flatten(read_json(path))
+    now = _flatten(json.loads(json.dumps(config.to_dict())))
+    changed = sorted(k for k in started.keys() | now.keys() if started.get(k) != now.get(k))
+    if changed:
+        detail = ", ".join(f"{k} {started.get(k)!r} -> {now.get(k)!r}" for k in changed[:5])
+        raise InputError(f"resume: the run in {str(out)!r} started with other settings "
+                         f"({detail}); resume it unchanged, or start a new run")
+
+
+def _run_locked(config: RunConfig, out: Path, progress: Callable[[str], None],
+                resume: bool) -> list[dict]:
     if config.env == "replay":
         from eal.robot import run_replay
 
         return run_replay(config, out, progress, resume=resume)
     det_cfg = config.detector
     started = time.perf_counter()
-    detector = Detector(det_cfg, suite_class_names(), out / "detector", progress=progress)
-    detector.pretrain(pretraining_dataset(det_cfg.pretrain_houses, det_cfg.pretrain_frames,
-                                          det_cfg.image_size, det_cfg.seed,
-                                          det_cfg.pretrain_min_objects), progress)
-    progress(f"initial detector ready ({time.perf_counter() - started:.0f} s)")
-    eval_set = make_eval_set(lambda: suite_env(config.house, image_size=det_cfg.image_size),
-                             config.house, config.eval_frames, image_size=det_cfg.image_size,
-                             seed=config.seed, cache_dir=cache_dir() / "evalsets")
+    detector = suite_detector(det_cfg, out / "detector", progress)
+    record_initial_detector(out, detector)
+    progress(f"initial detector ready ({time.perf_counter() - started:.0f} s; "
+             f"{detector.provenance['source']})")
+    eval_set = static_eval_set(config.house, config.eval_frames, det_cfg.image_size)
     with suite_env(config.house, image_size=det_cfg.image_size) as env:
         loop = RoundLoop(config, env, detector, eval_set.frames, eval_set.labels, out,
                          progress=progress)
@@ -118,9 +129,13 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
 
 def resume(out: Path, progress: Callable[[str], None] = print) -> list[dict]:
     """Continues the interrupted run in ``out`` with its saved configuration."""
-    from eal.store import read_json
-
     path = Path(out) / "config.json"
     if not path.exists():
         raise InputError(f"resume: {str(out)!r} holds no run (no config.json)")
-    return run(RunConfig.from_dict(read_json(path)), Path(out), progress, resume=True)
+    try:
+        saved = read_json(path)
+    except (OSError, ValueError) as err:
+        raise InputError(f"resume: {str(path)!r} is unreadable: {err}") from err
+    if not isinstance(saved, dict):
+        raise InputError(f"resume: {str(path)!r} does not hold a configuration")
+    return run(RunConfig.from_dict(saved), Path(out), progress, resume=True)

@@ -1,14 +1,17 @@
-"""Two-stage selection (PPAL, with the paper's change; design.md §4).
+"""Two-stage selection (PPAL, with the paper's change; docs/design.md §4).
 
-Stage 1 keeps the ``pool_factor * A`` highest-scoring unannotated candidates (ties: the
-earlier candidate in the given order). Stage 2 clusters them together with the annotated
-frames, which are fixed medoids, by k-medoids on ``1 - CCMS``; the ``A`` free medoids are the
-frames to annotate next, so that no selected frame is close to a previous annotation.
+Stage 1 keeps the ``pool_factor * A`` highest-scoring unannotated candidates; ties are
+broken in a seeded random order (without a seed: the earlier candidate in the given order).
+Breaking them by collection order would fill the pool with a run's earliest frames whenever
+few frames score above zero, as Prediction Discrepancy's do with a weak detector. Stage 2
+clusters them together with the annotated frames, which are fixed medoids, by k-medoids on
+``1 - CCMS``; the ``A`` free medoids are the frames to annotate next, so that no selected
+frame is close to a previous annotation.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,9 +69,13 @@ def _stack(frames: Sequence[FrameObjects]) -> tuple[np.ndarray, ...]:
 
 
 def stage_one(candidates: Sequence[int], scores: np.ndarray, annotated: Sequence[int],
-              budget: int, pool_factor: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """The ``pool_factor * budget`` best-scoring unannotated candidates (ties: the earlier
-    candidate), as int64 frame ids and their float64 scores, best first."""
+              budget: int, pool_factor: int = 3, *,
+              seed: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The ``pool_factor * budget`` best-scoring unannotated candidates, as int64 frame ids
+    and their float64 scores, best first.
+
+    Ties are broken by a random order drawn from ``seed`` (the same seed, the same pool), or
+    with ``seed=None`` by the order of ``candidates``."""
     scores = np.asarray(scores, dtype=np.float64).reshape(-1)
     if len(scores) != len(candidates):
         raise InputError(f"selection: {len(scores)} scores for {len(candidates)} candidates")
@@ -80,7 +87,11 @@ def stage_one(candidates: Sequence[int], scores: np.ndarray, annotated: Sequence
     if len(set(ids.tolist())) != len(ids):
         raise InputError("selection: candidate frame ids must be distinct")
     kept_scores = scores[keep]
-    order = np.argsort(-kept_scores, kind="stable")[: pool_factor * budget]
+    if seed is None:
+        tie_rank = np.arange(len(ids))
+    else:
+        tie_rank = np.random.default_rng([int(seed), 0x7E5]).permutation(len(ids))
+    order = np.lexsort((tie_rank, -kept_scores))[: pool_factor * budget]
     return ids[order], kept_scores[order]
 
 
@@ -88,7 +99,7 @@ def select(
     candidates: Sequence[int],
     scores: Sequence[float] | np.ndarray,
     annotated: Sequence[int],
-    objects: Mapping[int, FrameObjects],
+    objects: Mapping[int, FrameObjects] | Callable[[list[int]], Mapping[int, FrameObjects]],
     budget: int,
     *,
     pool_factor: int = 3,
@@ -101,20 +112,26 @@ def select(
         candidates: frame ids of the collection buffer (annotated ones are skipped).
         scores: float ``(len(candidates),)``, the score method's value of each candidate.
         annotated: frame ids already in the annotation buffer.
-        objects: the predicted objects of every candidate and annotated frame.
+        objects: the predicted objects of the pool's and the annotated frames: a mapping
+            by frame id, or a function computing them for a list of frame ids (called once,
+            with only the frames that stage 2 clusters).
         budget: ``A``, the annotations of this round.
         pool_factor: stage 1 keeps ``pool_factor * A`` candidates (paper: 3).
-        seed: seeds k-medoids (used only when nothing is annotated yet).
+        seed: seeds stage 1's tie order and k-medoids (``None``: ties by the candidates'
+            order).
     """
     if isinstance(budget, bool) or int(budget) != budget or budget < 1:
         raise InputError(f"selection: budget must be a positive int, got {budget!r}")
     if pool_factor < 1:
         raise InputError(f"selection: pool_factor must be >= 1, got {pool_factor}")
-    pool, pool_scores = stage_one(candidates, scores, annotated, budget, pool_factor)
+    pool, pool_scores = stage_one(candidates, scores, annotated, budget, pool_factor,
+                                  seed=seed)
     if len(pool) <= budget:
         return Selection(pool.copy(), pool, pool_scores, pool.copy())
     fixed = sorted({int(a) for a in annotated})
     points = [*fixed, *pool.tolist()]
+    if callable(objects):
+        objects = objects(points)
     missing = [p for p in points if p not in objects]
     if missing:
         raise InputError(f"selection: no objects given for frames {missing[:5]}")

@@ -14,7 +14,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "read_json", "write_csv", "write_json"]
+__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "read_json", "write_csv",
+           "write_json"]
+
+LOCK_NAME = ".lock"
+"""The file a run holds locked while it writes its folder."""
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -68,3 +72,70 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     for row in rows:
         writer.writerow({k: _plain(v) for k, v in row.items()})
     atomic_write_bytes(path, buf.getvalue().encode())
+
+
+class RunFolder:
+    """Exclusive ownership of a run folder while a run writes it (a context manager).
+
+    The lock is an OS file lock on ``FOLDER/.lock`` (``flock``; ``msvcrt`` on Windows), so it
+    is released when the process ends, however it ends: a killed run never leaves a stale
+    lock, and a second run on the same folder is refused instead of mixing the two runs'
+    files.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self._fh = None
+
+    def __enter__(self) -> RunFolder:
+        from eal.errors import InputError
+
+        if self.folder.exists() and not self.folder.is_dir():
+            raise InputError(f"run folder {str(self.folder)!r} is a file, not a folder")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fh = open(self.folder / LOCK_NAME, "a+")  # held open (locked) until __exit__
+        try:
+            _lock(fh)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise InputError(f"run folder {str(self.folder)!r} is in use by another run "
+                             f"({holder}); wait for it to finish or use another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        self._fh = fh
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fh is not None:
+            self._fh.close()  # closing releases the lock
+            self._fh = None
+
+    def leftovers(self) -> list[Path]:
+        """What the folder holds besides the lock."""
+        return sorted(p for p in self.folder.iterdir() if p.name != LOCK_NAME)
+
+    def clear(self) -> None:
+        """Removes everything but the lock (a fresh run with ``overwrite``)."""
+        import shutil
+
+        for path in self.leftovers():
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+
+
+def _lock(fh) -> None:
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        import msvcrt
+
+        fh.seek(0)
+        msvcrt.locking(fh.fileno(), msvcrt.LK_NBLCK, 1)
+        return
+    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -28,7 +28,10 @@ fn optional_count(
     }
 }
 
-/// A fitted random forest (see `eal.Forest` for the documentation).
+/// A histogram random-forest regressor with scikit-learn's hyper-parameter meanings and
+/// defaults (the Adaptive agent's surrogate). `Forest.fit(x, y, ...)` on float64 `(N, D)` and
+/// `(N,)`; `predict(x)` gives the mean and standard deviation over the trees; `predict_grid`
+/// evaluates a whole lattice of features at once.
 #[pyclass(module = "eal._eal", frozen)]
 pub struct Forest {
     inner: CoreForest,

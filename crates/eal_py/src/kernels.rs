@@ -31,7 +31,13 @@ fn ignore_arg(py: Python<'_>, min_size: f64, border: f64) -> PyResult<Ignore> {
     Ok(ignore)
 }
 
-/// See `eal.discrepancy`.
+/// Prediction Discrepancy of one pair of overlapping frames (docs/design.md §3).
+///
+/// `boxes_a`, `boxes_b`: float `(N, 4)` pixel boxes `x0, y0, x1, y1`; `classes_a`,
+/// `classes_b`: int `(N,)`; `region_a`, `region_b`: the overlap rectangle `(x0, y0, x1, y1)`
+/// in each frame's pixels. A box counts when its centre lies in its region; boxes smaller than
+/// `min_size` or within `border` pixels of the region's edge may go unmatched. Returns the
+/// per-class count difference of the two frames' boxes in the overlap, an int.
 #[pyfunction]
 #[pyo3(signature = (boxes_a, classes_a, boxes_b, classes_b, region_a, region_b, min_size = 24.0, border = 16.0))]
 #[allow(clippy::too_many_arguments)]
@@ -66,7 +72,14 @@ pub fn discrepancy(
     run_detached(py, || core_disc::pair(&a, &b, &ra, &rb, ignore))
 }
 
-/// See `eal.discrepancy_batch`.
+/// Prediction Discrepancy of many frame pairs at once (docs/design.md §3).
+///
+/// The frames' boxes are flat: float `(N, 4)` `boxes`, int `(N,)` `classes`, and int `(F + 1,)`
+/// `offsets` (frame `f` owns rows `offsets[f]:offsets[f + 1]`); `pairs` is int `(P, 2)` frame
+/// ids (each unordered pair once), `regions_a`, `regions_b` float `(P, 4)` overlap rectangles;
+/// with `frame_size` `(width, height)` the regions must lie inside the frame. Returns int64
+/// `(P,)` pair discrepancies and float64 `(F,)` per-frame means over the pairs each frame takes
+/// part in (0 for none). Runs in parallel without the GIL.
 #[pyfunction]
 #[pyo3(signature = (boxes, classes, offsets, pairs, regions_a, regions_b, min_size = 24.0, border = 16.0, frame_size = None))]
 #[allow(clippy::too_many_arguments)]
@@ -107,7 +120,11 @@ pub fn discrepancy_batch<'py>(
     ))
 }
 
-/// See `eal.ccms`.
+/// Class-conditional matching similarity of every pair of images (docs/design.md §4).
+///
+/// Objects are flat: int `(N,)` `classes`, float32 `(N,)` `scores`, float32 `(N, D)`
+/// `features`, int `(M + 1,)` `offsets` per image. Objects scoring `min_score` or less are
+/// ignored. Returns the symmetric float32 `(M, M)` similarity in `[-1, 1]`.
 #[pyfunction]
 #[pyo3(signature = (classes, scores, features, offsets, min_score = 0.05))]
 pub fn ccms<'py>(
@@ -135,7 +152,11 @@ pub fn ccms<'py>(
     PyArray1::from_vec(py, matrix).reshape([m, m])
 }
 
-/// See `eal.kmedoids`.
+/// k-medoids on `1 - similarity` with fixed medoids (docs/design.md §4).
+///
+/// `similarity`: float `(M, M)`; `k`: free medoids to place; `fixed`: point indices that are
+/// medoids already (the annotated frames); `seed` seeds the first free medoid when nothing is
+/// fixed. Returns int64 `(k,)` free medoids and int64 `(M,)` each point's medoid.
 #[pyfunction]
 #[pyo3(signature = (similarity, k, fixed = None, seed = None, max_iter = 100))]
 pub fn kmedoids<'py>(

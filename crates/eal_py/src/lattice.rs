@@ -11,7 +11,11 @@ use crate::error::{input_error, run_detached, to_py};
 
 type StateTuple = (usize, usize, usize, usize);
 
-/// The state lattice of a house (see `eal.Lattice` for the documentation).
+/// The state lattice of a house: cells `(i, j)` of a bool `(H, W)` reachable mask, `n_yaw`
+/// headings (4 or 8; yaw 0 faces +i, clockwise) and `n_pitch` pitches (0 looks highest).
+/// States are numbered in C order over `(H, W, n_yaw, n_pitch)`; actions 0-7 are MoveAhead,
+/// MoveBack, MoveLeft, MoveRight, RotateLeft, RotateRight, LookUp, LookDown
+/// (docs/design.md §2).
 #[pyclass(module = "eal._eal", frozen)]
 pub struct Lattice {
     pub inner: CoreLattice,
@@ -234,7 +238,9 @@ impl Lattice {
     }
 }
 
-/// The answer of `plan` (see `eal.Plan`).
+/// The answer of `eal.plan`: `destination` `(i, j, yaw, pitch)`, `path` (states, the start
+/// excluded), `actions` (one per path state), `alpha` (float64 `(K,)` mean UCB of each
+/// candidate's path, `-inf` when unreachable), `candidates` (int `(K, 4)`) and `cost`.
 #[pyclass(module = "eal._eal", frozen)]
 pub struct Plan {
     destination: StateTuple,
@@ -300,7 +306,15 @@ impl Plan {
     }
 }
 
-/// See `eal.plan`.
+/// The Adaptive agent's next destination and the path to it (docs/design.md §2).
+///
+/// `ucb`: float64 `(H, W, n_yaw, n_pitch)`, finite on reachable states; `visited`: bool
+/// `(H, W)`; `start`: a reachable state (flat index or `(i, j, yaw, pitch)`); `candidates`:
+/// an int (drawn with `seed`), an int `(K, 4)` array of states, or `"all"`. Paths minimise the
+/// cost `(1 - u) / 2` of entering each unvisited state (1 for visited cells, `u` the UCB
+/// normalised to `[0, 1]`), then steps, then minus the summed UCB; the destination is the
+/// candidate whose path has the highest mean UCB. Returns an `eal.Plan`; raises
+/// `eal.PlanningError` when no candidate is reachable.
 #[pyfunction]
 #[pyo3(signature = (lattice, ucb, visited, start, candidates = None, seed = None))]
 pub fn plan(

@@ -26,11 +26,13 @@ from eal.store import atomic_write_bytes
 
 __all__ = [
     "ADAPTATION_HOUSES",
+    "EVAL_SEED",
     "PRETRAINING_HOUSES",
     "SUITE_VERSION",
     "EvalSet",
     "house_fingerprint",
     "make_eval_set",
+    "static_eval_set",
     "suite_class_names",
     "suite_classes",
     "suite_env",
@@ -42,6 +44,9 @@ PRETRAINING_HOUSES = tuple(range(64))
 ADAPTATION_HOUSES = tuple(range(1000, 1010))
 """House seeds of the adaptation houses (where runs adapt and are evaluated)."""
 MIN_HOUSES_PER_CLASS = 20
+EVAL_SEED = 0
+"""Seeds every static held-out set: a house's set is the same for every run seed and method
+(paper §IV-C), so that runs on one house are scored on the same frames."""
 
 
 @cache
@@ -174,3 +179,16 @@ def suite_env(house_seed: int, **kwargs: object):
 def suite_class_names() -> list[str]:
     """Names of the suite's classes, in label-id order."""
     return [CLASS_NAMES[c] for c in suite_classes()]
+
+
+def static_eval_set(house_seed: int, n_frames: int, image_size: int,
+                    progress: Callable[[int, int], None] | None = None) -> EvalSet:
+    """The static held-out set of a suite house: ``n_frames`` labelled frames of
+    ``image_size`` px drawn with :data:`EVAL_SEED`, cached under ``$EAL_CACHE/evalsets``.
+    It depends on the house, the frame size and the set's size only: never on a run's seed,
+    score or agent."""
+    from eal.detector import cache_dir
+
+    return make_eval_set(lambda: suite_env(house_seed, image_size=image_size), house_seed,
+                         n_frames, image_size=image_size, seed=EVAL_SEED,
+                         cache_dir=cache_dir() / "evalsets", progress=progress)

@@ -171,6 +171,38 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
     return report
 
 
+PAPER_NAMES = {
+    "discrepancy": "Prediction Discrepancy", "count": "Count", "entropy": "Entropy",
+    "random": "Random", "oracle": "Oracle", "adaptive": "Adaptive",
+    "frontier": "Frontier-Based Exploration", "sweep": "Sweep", "replay": "Replay",
+}
+"""The paper's names of eal's scores and agents, for figures."""
+
+
+def method_labels(methods: list[str]) -> dict[str, str]:
+    """Figure labels of ``score / agent`` methods in the paper's names: the part that all of
+    them share is left out (Figure 3 compares scores, Figure 5 agents). The random walk agent
+    is "Random walk", to tell it from the Random score."""
+    parts = [tuple(m.split(" / ", 1)) if " / " in m else (m, "") for m in methods]
+
+    def name(score: str, agent: str) -> tuple[str, str]:
+        agent_name = "Random walk" if agent == "random" else PAPER_NAMES.get(agent, agent)
+        return PAPER_NAMES.get(score, score), agent_name
+
+    named = [name(*p) for p in parts]
+    one_score = len({n[0] for n in named}) == 1
+    one_agent = len({n[1] for n in named}) == 1
+    labels = {}
+    for method, (score, agent) in zip(methods, named, strict=True):
+        if one_agent and not (one_score and len(methods) == 1):
+            labels[method] = score
+        elif one_score:
+            labels[method] = agent
+        else:
+            labels[method] = f"{score}, {agent}"
+    return labels
+
+
 def _figure(curves: dict, path: Path) -> Path:
     import matplotlib
 
@@ -180,15 +212,18 @@ def _figure(curves: dict, path: Path) -> Path:
     models = sorted({m for m, _ in curves})
     fig, axes = plt.subplots(1, len(models), figsize=(5 * len(models), 3.6), squeeze=False)
     for ax, model in zip(axes[0], models, strict=True):
-        for (m, method), pts in sorted(curves.items()):
-            if m != model:
-                continue
+        mine = sorted((method, pts) for (m, method), pts in curves.items() if m == model)
+        labels = method_labels([method for method, _ in mine])
+        shared = {method.split(" / ", 1)[-1] for method, _ in mine}
+        for method, pts in mine:
             rounds = np.arange(len(pts))
-            ax.plot(rounds, pts[:, 0], marker="o", label=method)
-            ax.fill_between(rounds, pts[:, 1], pts[:, 2], alpha=0.2)
-        ax.set_title(model)
-        ax.set_xlabel("round")
-        ax.set_ylabel("IQM mAP50")
+            line, = ax.plot(rounds, pts[:, 0], marker="o", label=labels[method])
+            ax.fill_between(rounds, pts[:, 1], pts[:, 2], alpha=0.2, color=line.get_color())
+            ax.set_xticks(rounds)  # whole rounds only
+        agent = PAPER_NAMES.get(next(iter(shared)), "") if len(shared) == 1 else ""
+        ax.set_title(f"{model}" + (f", {agent} agent" if agent else ""))
+        ax.set_xlabel("round (annotation batches)")
+        ax.set_ylabel("IQM mAP50 (95 % bootstrap CI)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from eal.config import RunConfig, apply_settings, load_config, read_settings
+from eal.config import RUN_RECORD_KEYS, RunConfig, apply_settings, load_config, read_settings
 from eal.errors import InputError
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep"]
@@ -83,7 +83,8 @@ def _holds(out: Path, config: RunConfig) -> bool:
         saved = json.loads((out / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    saved.pop("suite", None)
+    for key in RUN_RECORD_KEYS:
+        saved.pop(key, None)
     return saved == json.loads(json.dumps(config.to_dict()))
 
 
@@ -100,7 +101,9 @@ def _run_one(out: str, config: RunConfig) -> str:
 
     path = Path(out)
     started = any((path / "state").glob("round_*.json")) and _holds(path, config)
-    run(config, path, progress=lambda line: None, resume=started)
+    # A folder the sweep names by the run's settings belongs to that run: a start afresh
+    # (nothing finished, or another configuration) replaces what a cut-off attempt left.
+    run(config, path, progress=lambda line: None, resume=started, overwrite=not started)
     return out
 
 
@@ -126,26 +129,19 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
 
 
 def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) -> None:
-    """Pretrains each distinct initial detector before the runs start, so that parallel runs
-    share one cached model instead of racing to train it."""
+    """Makes each distinct initial detector ready (cached, shipped or pretrained) before the
+    runs start, so that parallel runs share one cached model instead of racing to train it."""
     import tempfile
 
-    from eal.detector import Detector
-    from eal.envs.suite import suite_class_names
-    from eal.run import pretraining_dataset
+    from eal.pretraining import suite_detector
 
-    seen: set[str] = set()
+    seen: set = set()
     for cfg in configs:
-        d = cfg.detector
-        maker = pretraining_dataset(d.pretrain_houses, d.pretrain_frames, d.image_size, d.seed,
-                                    d.pretrain_min_objects)
-        key = d.key(suite_class_names(), maker.cache_key)  # type: ignore[attr-defined]
-        if key in seen:
+        if cfg.env != "house" or cfg.detector in seen:
             continue
-        seen.add(key)
+        seen.add(cfg.detector)
         with tempfile.TemporaryDirectory() as work:
-            Detector(d, suite_class_names(), Path(work), progress=progress).pretrain(maker,
-                                                                                    progress)
+            suite_detector(cfg.detector, Path(work), progress)
 
 
 def _local(todo: list[tuple[Path, RunConfig]], workers: int,
