@@ -137,7 +137,10 @@ def test_eal_pretrain_cli_and_its_weights_run(cache, tmp_path, capsys):
                  "--out", str(run_dir)]) == 0
     saved = json.loads((run_dir / "config.json").read_text())
     assert saved["detector"]["model"] == str(out / "initial.pt")
-    assert saved["initial_detector"]["source"] in ("pretrained", "cache")
+    # An eal pretrain output is the initial detector as it is: not pretrained again.
+    assert saved["initial_detector"]["source"] == "given"
+    first = (run_dir / "weights" / "round_00.pt").read_bytes()
+    assert first == (out / "initial.pt").read_bytes()
 
 
 @pytest.mark.parametrize(

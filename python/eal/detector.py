@@ -370,7 +370,9 @@ class Detector:
                                       save_period=self.config.pretrain_save_period)
                 source = "pretrained"
             else:
-                weights, source = self.build(), "untrained"
+                # A .pt given as the model is the initial detector as it is.
+                weights = self.build()
+                source = "given" if self.config.model.endswith(".pt") else "untrained"
             folder.mkdir(parents=True, exist_ok=True)
             tmp = cached.with_suffix(".tmp")
             shutil.copyfile(weights, tmp)

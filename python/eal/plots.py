@@ -32,11 +32,16 @@ def plot_run(loop: ActiveLearningRounds, out: Path) -> list[Path]:
     rounds = [m["round"] for m in loop.metrics]
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot(rounds, [m["map50"] for m in loop.metrics], marker="o")
-    ax.set_xlabel("round")
+    ax.set_xticks(rounds)  # whole rounds only
+    ax.set_xlabel("round (annotation batches)")
     ax.set_ylabel("mAP50 (held-out set)")
-    where = f"replay {Path(loop.config.data or '').name}" if loop.config.env == "replay" \
-        else f"{loop.config.agent}, house {loop.config.house}"
-    ax.set_title(f"{loop.config.score} / {where}")
+    from eal.experiments.report import method_name
+
+    cfg = loop.config
+    method = f"{cfg.score} / {'replay' if cfg.env == 'replay' else cfg.agent}"
+    where = f"replay {Path(cfg.data or '').name}" if cfg.env == "replay" \
+        else f"house {cfg.house}"
+    ax.set_title(f"{method_name(method)}, {where}")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     written.append(out / "map50.png")

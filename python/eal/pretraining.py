@@ -47,6 +47,7 @@ __all__ = [
     "CARD_FORMAT",
     "SHIPPED_DIR",
     "PretrainResult",
+    "card_beside",
     "card_problems",
     "find_shipped",
     "pretrain",
@@ -186,10 +187,30 @@ def suite_detector(config: DetectorConfig, workdir: Path,
     """The initial detector of ``config`` on the embedded suite, ready to adapt: from the
     cache, else from the shipped weights when their card matches, else pretrained now (and
     cached). ``detector.provenance`` says which, and why."""
+    if config.model.endswith(".pt") and config.pretrain_epochs > 0:
+        card = card_beside(Path(config.model))
+        if card is not None:
+            progress(f"initial detector: {config.model} is an eal pretrain output "
+                     f"({describe(card)}): used as it is, not pretrained again")
+            config = replace(config, pretrain_epochs=0)
     detector = Detector(config, suite_class_names(), Path(workdir), progress=progress)
     detector.pretrain(_dataset_for(config, progress), progress,
                       shipped=lambda key: find_shipped(config, key))
     return detector
+
+
+def card_beside(weights: Path) -> dict[str, Any] | None:
+    """The model card of a weights file that ``eal pretrain`` wrote (``NAME.json`` or
+    ``card.json`` beside it, naming the file's SHA-256), or None."""
+    for path in (weights.with_suffix(".json"), weights.parent / "card.json"):
+        if path.is_file():
+            try:
+                card = load_card(path)
+            except InputError:
+                continue
+            if card.get("sha256") == file_sha256(weights):
+                return card
+    return None
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ __all__ = ["check_same_config", "record_initial_detector", "resume", "run", "run
 
 def record_initial_detector(out: Path, detector) -> None:
     """Adds where the run's initial detector came from (``detector.provenance``: cache,
-    shipped, pretrained or untrained, and why) to the run's ``config.json``."""
+    shipped, pretrained, given or untrained, and why) to the run's ``config.json``."""
     path = Path(out) / "config.json"
     saved = read_json(path) if path.exists() else {}
     saved["initial_detector"] = detector.provenance

@@ -179,27 +179,34 @@ PAPER_NAMES = {
 """The paper's names of eal's scores and agents, for figures."""
 
 
+def _names(method: str) -> tuple[str, str]:
+    """The paper's names of a ``score / agent`` method's two parts. The random walk agent is
+    "Random walk", to tell it from the Random score."""
+    score, _, agent = method.partition(" / ")
+    agent_name = "Random walk" if agent == "random" else PAPER_NAMES.get(agent, agent)
+    return PAPER_NAMES.get(score, score), agent_name
+
+
+def method_name(method: str) -> str:
+    """A ``score / agent`` method in the paper's names, e.g. "Prediction Discrepancy,
+    Adaptive"."""
+    return ", ".join(part for part in _names(method) if part)
+
+
 def method_labels(methods: list[str]) -> dict[str, str]:
     """Figure labels of ``score / agent`` methods in the paper's names: the part that all of
-    them share is left out (Figure 3 compares scores, Figure 5 agents). The random walk agent
-    is "Random walk", to tell it from the Random score."""
-    parts = [tuple(m.split(" / ", 1)) if " / " in m else (m, "") for m in methods]
-
-    def name(score: str, agent: str) -> tuple[str, str]:
-        agent_name = "Random walk" if agent == "random" else PAPER_NAMES.get(agent, agent)
-        return PAPER_NAMES.get(score, score), agent_name
-
-    named = [name(*p) for p in parts]
+    them share is left out (Figure 3 compares scores, Figure 5 agents)."""
+    named = [_names(m) for m in methods]
     one_score = len({n[0] for n in named}) == 1
     one_agent = len({n[1] for n in named}) == 1
     labels = {}
     for method, (score, agent) in zip(methods, named, strict=True):
         if one_agent and not (one_score and len(methods) == 1):
             labels[method] = score
-        elif one_score:
+        elif one_score and len(methods) > 1:
             labels[method] = agent
         else:
-            labels[method] = f"{score}, {agent}"
+            labels[method] = method_name(method)
     return labels
 
 
@@ -220,7 +227,7 @@ def _figure(curves: dict, path: Path) -> Path:
             line, = ax.plot(rounds, pts[:, 0], marker="o", label=labels[method])
             ax.fill_between(rounds, pts[:, 1], pts[:, 2], alpha=0.2, color=line.get_color())
             ax.set_xticks(rounds)  # whole rounds only
-        agent = PAPER_NAMES.get(next(iter(shared)), "") if len(shared) == 1 else ""
+        agent = _names(f"_ / {next(iter(shared))}")[1] if len(shared) == 1 else ""
         ax.set_title(f"{model}" + (f", {agent} agent" if agent else ""))
         ax.set_xlabel("round (annotation batches)")
         ax.set_ylabel("IQM mAP50 (95 % bootstrap CI)")
