@@ -49,7 +49,10 @@ __all__ = [
     "PretrainResult",
     "card_beside",
     "card_problems",
+    "describe",
+    "evaluate_on_suite",
     "find_shipped",
+    "load_card",
     "pretrain",
     "pretraining_dataset",
     "suite_detector",
@@ -127,9 +130,10 @@ def _fingerprints(houses: int) -> dict[str, str]:
     return {str(h): house_fingerprint(h) for h in PRETRAINING_HOUSES[:houses]}
 
 
-def card_problems(card: dict[str, Any], config: DetectorConfig, key: str) -> list[str]:
-    """Why a model card does not describe the weights that ``config`` would pretrain on the
-    installed suite (empty: it does)."""
+def card_problems(card: dict[str, Any], key: str) -> list[str]:
+    """Why a model card does not describe the weights that the configuration of cache key
+    ``key`` (:meth:`DetectorConfig.key`) would pretrain on the installed suite (empty: it
+    does)."""
     problems = []
     if card.get("format") != CARD_FORMAT:
         problems.append(f"card format {card.get('format')!r} is not {CARD_FORMAT!r}")
@@ -151,8 +155,9 @@ def card_problems(card: dict[str, Any], config: DetectorConfig, key: str) -> lis
     return problems
 
 
-def find_shipped(config: DetectorConfig, key: str) -> tuple[Path | None, str]:
-    """The shipped weights for ``config`` (or None) and a sentence saying why or why not.
+def find_shipped(key: str) -> tuple[Path | None, str]:
+    """The shipped weights for the configuration of cache key ``key`` (or None) and a
+    sentence saying why or why not.
 
     A shipped file is used only when its card matches the installed suite and this
     configuration (:func:`card_problems`) and the weights' SHA-256 is the card's."""
@@ -167,7 +172,7 @@ def find_shipped(config: DetectorConfig, key: str) -> tuple[Path | None, str]:
         if not isinstance(card, dict):
             reasons.append(f"{card_path.name}: not a model card")
             continue
-        problems = card_problems(card, config, key)
+        problems = card_problems(card, key)
         weights = card_path.with_suffix(".pt")
         if not problems:
             if not weights.is_file():
@@ -195,7 +200,7 @@ def suite_detector(config: DetectorConfig, workdir: Path,
             config = replace(config, pretrain_epochs=0)
     detector = Detector(config, suite_class_names(), Path(workdir), progress=progress)
     detector.pretrain(_dataset_for(config, progress), progress,
-                      shipped=lambda key: find_shipped(config, key))
+                      shipped=find_shipped)
     return detector
 
 
