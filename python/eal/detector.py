@@ -25,6 +25,7 @@ from eal._compat import hide_triton_without_gpu
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
+from eal.store import write_json
 
 __all__ = ["Detector", "DetectorConfig", "cache_dir", "file_sha256", "prepare_ultralytics",
            "write_yolo_dataset"]
@@ -241,6 +242,19 @@ def _losses(trainer) -> dict[str, float]:
             for n, v in zip(names, tloss.reshape(-1).tolist(), strict=False)}
 
 
+def _epoch_log(path: Path) -> list[dict]:
+    """The entries of a training's ``epochs.jsonl``, one per epoch in order (an epoch trained
+    again after a resume: its last entry counts)."""
+    if not path.exists():
+        return []
+    by_epoch: dict[int, dict] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            entry = json.loads(line)
+            by_epoch[int(entry["epoch"])] = entry
+    return [by_epoch[e] for e in sorted(by_epoch)]
+
+
 def _read_record(path: Path) -> dict:
     try:
         value = json.loads(Path(path).read_text())
@@ -377,8 +391,6 @@ class Detector:
             tmp = cached.with_suffix(".tmp")
             shutil.copyfile(weights, tmp)
             os.replace(tmp, cached)
-            from eal.store import write_json
-
             write_json(record, {"sha256": file_sha256(cached), "source": source,
                                 "reason": why or None, "from": str(weights)})
             provenance.update(source=source, reason=why or None)
@@ -391,15 +403,7 @@ class Detector:
     def training_log(folder: Path) -> list[dict]:
         """The per-epoch log of the training in ``folder/train`` (epoch, losses, elapsed
         seconds across resumes), as :meth:`pretrain` wrote it."""
-        path = Path(folder) / "train" / "epochs.jsonl"
-        if not path.exists():
-            return []
-        by_epoch: dict[int, dict] = {}
-        for line in path.read_text().splitlines():
-            if line.strip():
-                entry = json.loads(line)
-                by_epoch[int(entry["epoch"])] = entry  # a resumed epoch: its last run counts
-        return [by_epoch[e] for e in sorted(by_epoch)]
+        return _epoch_log(Path(folder) / "train" / "epochs.jsonl")
 
     def train_settings(self, epochs: int, lr: float) -> dict:
         """The ultralytics arguments that every eal training fixes (for model cards)."""
@@ -461,8 +465,7 @@ class Detector:
         model = YOLO(str(last if resuming else init))
         model.add_callback("on_pretrain_routine_start", _keep_threads)
         model.add_callback("on_pretrain_routine_end", _skip_validation)
-        earlier = ([json.loads(line) for line in log.read_text().splitlines() if line.strip()]
-                   if resuming and log.exists() else [])
+        earlier = _epoch_log(log) if resuming else []
         offset = float(earlier[-1]["elapsed_s"]) if earlier else 0.0
         started = time.perf_counter()
         report = self.progress
@@ -504,8 +507,6 @@ class Detector:
         if not last.exists():
             raise EalError(f"detector: training {tag} wrote no weights in {trainer.save_dir}")
         if resume:
-            from eal.store import write_json
-
             write_json(done, {"epochs": epochs})
         return last
 

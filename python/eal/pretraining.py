@@ -22,7 +22,7 @@ import os
 import platform
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
@@ -126,8 +126,9 @@ def _pretraining_settings(config: DetectorConfig) -> dict[str, Any]:
             if not k.startswith("retrain_") and k not in ("conf", "nms_iou")}
 
 
-def _fingerprints(houses: int) -> dict[str, str]:
-    return {str(h): house_fingerprint(h) for h in PRETRAINING_HOUSES[:houses]}
+def _fingerprints(houses: Sequence[int]) -> dict[str, str]:
+    """The installed suite's layout fingerprint of each house, keyed as a card keys them."""
+    return {str(h): house_fingerprint(h) for h in houses}
 
 
 def card_problems(card: dict[str, Any], key: str) -> list[str]:
@@ -144,7 +145,7 @@ def card_problems(card: dict[str, Any], key: str) -> list[str]:
     houses = card.get("pretraining_houses")
     if (not isinstance(fingerprints, dict) or not isinstance(houses, list)
             or not all(isinstance(h, int) and h in PRETRAINING_HOUSES for h in houses)
-            or fingerprints != {str(h): house_fingerprint(h) for h in houses}):
+            or fingerprints != _fingerprints(houses)):
         problems.append("its pretraining houses' layout fingerprints are not the installed "
                         "suite's")
     if card.get("class_names") != suite_class_names():
@@ -319,7 +320,7 @@ def pretrain(config: DetectorConfig, *, out: str | os.PathLike | None = None,
         "key": detector.key,
         "suite_version": SUITE_VERSION,
         "pretraining_houses": list(PRETRAINING_HOUSES[:config.pretrain_houses]),
-        "fingerprints": _fingerprints(config.pretrain_houses),
+        "fingerprints": _fingerprints(PRETRAINING_HOUSES[:config.pretrain_houses]),
         "class_names": suite_class_names(),
         "model": config.model,
         "image_size": config.image_size,
