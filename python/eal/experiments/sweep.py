@@ -61,13 +61,18 @@ def config_hash(config: RunConfig) -> str:
 
 
 def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
-    """Every run of the sweep as ``(directory name, configuration)``, validated up front."""
+    """Every run of the sweep as ``(directory name, configuration)``, validated up front.
+
+    Ordered seed by seed, house by house, with every method of a (house, seed) together, so
+    that a sweep stopped part-way leaves whole blocks of paired runs, each method measured on
+    the same houses and seeds, rather than every run of the first method and none of the
+    last."""
     runs = []
     for model in spec.models:
-        for score in spec.scores:
-            for agent in spec.agents:
-                for house in spec.houses:
-                    for seed in spec.seeds:
+        for seed in spec.seeds:
+            for house in spec.houses:
+                for score in spec.scores:
+                    for agent in spec.agents:
                         cfg = replace(spec.base, score=score, agent=agent, house=house,
                                       seed=seed, detector=replace(spec.base.detector,
                                                                   model=model))
