@@ -55,10 +55,10 @@ def test_probability_of_improvement_by_hand():
         probability_of_improvement(np.zeros((2, 3)), np.zeros((3, 3)))
 
 
-def _fake_run(root, score, house, seed, final):
-    d = root / f"{score}-h{house}-s{seed}"
+def _fake_run(root, score, house, seed, final, agent="adaptive"):
+    d = root / f"{score}-{agent}-h{house}-s{seed}"
     d.mkdir(parents=True)
-    cfg = {"score": score, "agent": "adaptive", "house": house, "seed": seed, "rounds": 2,
+    cfg = {"score": score, "agent": agent, "house": house, "seed": seed, "rounds": 2,
            "detector": {"model": "yolov5nu.yaml"}}
     (d / "config.json").write_text(json.dumps(cfg))
     rounds = [{"round": k, "map50": final * k / 2, "object_annotations": 3 * k,
@@ -102,3 +102,30 @@ def test_figure_labels_use_the_papers_names():
                       "discrepancy / random": "Random walk"}
     mixed = method_labels(["count / sweep", "entropy / adaptive"])
     assert mixed["count / sweep"] == "Count, Sweep"
+
+
+def test_comparisons_split_figures_3_and_5():
+    from eal.experiments.report import comparisons
+
+    methods = ["count / adaptive", "discrepancy / adaptive", "discrepancy / frontier",
+               "discrepancy / random", "oracle / adaptive"]
+    groups = comparisons(methods)
+    assert groups == {
+        "Scores with the Adaptive agent": ["count / adaptive", "discrepancy / adaptive",
+                                           "oracle / adaptive"],
+        "Agents with Prediction Discrepancy": ["discrepancy / adaptive",
+                                               "discrepancy / frontier", "discrepancy / random"],
+    }
+    assert comparisons(["count / sweep"]) == {"All methods": ["count / sweep"]}
+
+
+def test_a_folder_of_both_sweeps_gets_one_figure_per_comparison(tmp_path):
+    for seed in (0, 1):
+        _fake_run(tmp_path, "discrepancy", 1000, seed, 0.5)
+        _fake_run(tmp_path, "random", 1000, seed, 0.3)
+        _fake_run(tmp_path, "discrepancy", 1000, seed, 0.4, agent="frontier")
+    text = make_report(tmp_path, repetitions=100).read_text()
+    assert "### Scores with the Adaptive agent" in text
+    assert "### Agents with Prediction Discrepancy" in text
+    for k in (1, 2):
+        assert (tmp_path / "report" / f"map50_comparison_{k}.png").stat().st_size > 1000

@@ -161,6 +161,19 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
     assert saved["score"] == "entropy" and saved["detector"]["image_size"] == 160
     assert main(["run", "--config", str(path), "--out", str(out), "--agent", "nope"]) == 2
 
+    # eal diagnose on the real run: its buffer re-rendered, every score ranked against the
+    # frames' real errors, one row per score and setting.
+    assert main(["diagnose", str(out), "--score-study", "--confidences", "0.1", "0.2"]) == 0
+    folder = out / "diagnostics"
+    report = (folder / "diagnostics.md").read_text()
+    assert "| Entropy, Adaptive | 2 |" in report and "| discrepancy | 0.2 | 24 / 16 |" in report
+    study = (folder / "score_study.csv").read_text().splitlines()
+    assert len(study) == 1 + 2 * (3 + 4)  # 2 confidences x (3 region settings + 4 scores)
+    assert len((folder / "selection.csv").read_text().splitlines()) == 1 + 2
+    assert main(["diagnose", str(out), "--score-study", "--round", "3"]) == 2
+    assert main(["diagnose", str(out), "--score-study", "--study-score", "magic"]) == 2
+    assert main(["diagnose", str(out), "--confidences", "1.5"]) == 2
+
 
 @pytest.mark.parametrize(
     ("argv", "message"),

@@ -85,5 +85,12 @@ def test_shipped_sweep_files_expand():
     assert len(scores) == 45 and len(agents) == 36
     # The Adaptive agent's Prediction Discrepancy runs are the same runs in both files.
     assert len({name for name, _ in scores} & {name for name, _ in agents}) == 9
+    # Seed by seed, house by house, the five scores of a block together: a sweep stopped
+    # after k blocks holds every score on the same k (house, seed) pairs.
+    blocks = [(cfg.seed, cfg.house) for _, cfg in scores]
+    assert blocks[:5] == [(0, 1000)] * 5 and blocks[5:10] == [(0, 1001)] * 5
+    assert [cfg.score for _, cfg in scores[:5]] == ["discrepancy", "count", "entropy",
+                                                   "random", "oracle"]
+    assert blocks == sorted(blocks, key=lambda b: (b[0], [1000, 1001, 1002].index(b[1])))
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from eal.errors import EalError
+from eal.errors import EalError, InputError
 
 __all__ = ["main"]
 
@@ -120,6 +120,25 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _diagnose(args: argparse.Namespace) -> int:
+    from eal.experiments.diagnose import diagnose
+    from eal.scoring import SCORES
+
+    if args.study_score is not None and args.study_score not in SCORES:
+        raise InputError(f"diagnose: --study-score must be one of {sorted(SCORES)}, "
+                         f"got {args.study_score!r}")
+    if args.round < 1:
+        raise InputError(f"diagnose: --round must be >= 1, got {args.round}")
+    confidences = tuple(args.confidences)
+    if not confidences or not all(0.0 <= c < 1.0 for c in confidences):
+        raise InputError(f"diagnose: --confidences must be in [0, 1), got {list(confidences)}")
+    path = diagnose(Path(args.dir), Path(args.out) if args.out else None,
+                    study=args.score_study, study_score=args.study_score,
+                    round_index=args.round, confidences=confidences)
+    print(path)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="eal", description="Embodied active learning for "
                                      "object detection under navigation and annotation budgets.")
@@ -197,6 +216,19 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
     r.add_argument("--seed", type=int, default=0)
     r.set_defaults(handler=_report)
+    d = sub.add_parser("diagnose", help="why methods rank as they do: what each round of "
+                                        "every finished run under DIR selected, and (with "
+                                        "--score-study) how each score ranks its frames")
+    d.add_argument("dir")
+    d.add_argument("--out", default=None, help="default: DIR/diagnostics")
+    d.add_argument("--score-study", action="store_true",
+                   help="re-render each run's candidates and rank them by every score "
+                        "against the detector's real errors")
+    d.add_argument("--study-score", default=None,
+                   help="study only the runs of this score (default: every run)")
+    d.add_argument("--round", type=int, default=1, help="the round whose candidates to study")
+    d.add_argument("--confidences", type=float, nargs="+", default=[0.05, 0.1, 0.2, 0.3, 0.4])
+    d.set_defaults(handler=_diagnose)
     args = parser.parse_args(argv)
     try:
         return args.handler(args)

@@ -18,7 +18,8 @@ from eal._eal import Lattice, discrepancy_batch
 from eal.detections import Detections, flatten
 from eal.overlap import Camera, action_regions
 
-__all__ = ["FrameDiscrepancy", "frame_discrepancy", "neighbour_pairs", "pairs_discrepancy"]
+__all__ = ["PAPER_FRAME_WIDTH", "FrameDiscrepancy", "frame_discrepancy", "neighbour_pairs",
+           "pairs_discrepancy", "paper_thresholds"]
 
 
 def neighbour_pairs(lattice: Lattice, states: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -60,6 +61,17 @@ class FrameDiscrepancy:
     frames: np.ndarray
     pairs: np.ndarray
     values: np.ndarray
+
+
+PAPER_FRAME_WIDTH = 640
+"""The frame width (px) at which the paper states its thresholds (a 640 x 640 image)."""
+
+
+def paper_thresholds(width: int, min_size: float = 24.0, border: float = 16.0) -> dict[str, float]:
+    """Prediction Discrepancy's ``min_size`` and ``border`` (px, stated by the paper for
+    640 px frames) scaled to frames ``width`` px wide, as keyword arguments."""
+    scale = width / PAPER_FRAME_WIDTH
+    return {"min_size": min_size * scale, "border": border * scale}
 
 
 def frame_discrepancy(

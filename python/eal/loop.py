@@ -19,6 +19,7 @@ import numpy as np
 
 from eal.agents import AGENTS, AgentContext
 from eal.config import RunConfig
+from eal.consistency import paper_thresholds
 from eal.detections import Detections, flatten
 from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import Environment, GroundTruth
@@ -448,9 +449,7 @@ class RoundLoop(ActiveLearningRounds):
         self.visited = np.zeros((env.lattice.height, env.lattice.width), bool)
         self.trajectory: list[int] = []
         self._state = 0
-        # The paper's thresholds are for 640 px frames: scale them with the frame.
-        scale = env.camera.width / 640
-        self._discrepancy_kwargs = {"min_size": 24.0 * scale, "border": 16.0 * scale}
+        self._discrepancy_kwargs = paper_thresholds(env.camera.width)
         ctx = AgentContext(lattice=env.lattice, camera=env.camera, visited=self.visited,
                            buffer_states=self._unannotated_states, feedback=self._feedback,
                            rng=np.random.default_rng([config.seed, 0xA6E]))

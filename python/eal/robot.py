@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from eal.config import RunConfig
+from eal.consistency import paper_thresholds
 from eal.detections import Detections
 from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
@@ -64,8 +65,7 @@ class ReplayLoop(ActiveLearningRounds):
         self._regions_a: list[np.ndarray] = []
         self._regions_b: list[np.ndarray] = []
         self.skipped_pairs = 0
-        scale = dataset.camera.width / 640
-        self._discrepancy_kwargs = {"min_size": 24.0 * scale, "border": 16.0 * scale}
+        self._discrepancy_kwargs = paper_thresholds(dataset.camera.width)
 
     # ------------------------------------------------------------------ trajectory choice
 

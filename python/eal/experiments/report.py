@@ -19,7 +19,7 @@ from eal.errors import InputError
 from eal.experiments.aggregate import probability_of_improvement, stratified_bootstrap_ci
 from eal.store import atomic_write_bytes, write_csv
 
-__all__ = ["RunRecord", "find_runs", "make_report"]
+__all__ = ["RunRecord", "comparisons", "find_runs", "make_report"]
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,12 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
     write_csv(out / "probability_of_improvement.csv", poi_rows)
 
     figure = _figure(curves, out / "map50_by_round.png")
+    panels = []
+    groups_of = comparisons(sorted({method for _, method in curves}))
+    if len(groups_of) > 1:  # e.g. Figures 3 and 5 in one folder: one figure each as well
+        for k, (title, compared) in enumerate(groups_of.items(), 1):
+            mine = {key: pts for key, pts in curves.items() if key[1] in compared}
+            panels.append((title, _figure(mine, out / f"map50_comparison_{k}.png")))
     lines = [
         "# eal report", "",
         f"{len(runs)} finished runs under `{root}`: "
@@ -151,6 +157,8 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
         f"{len(groups)} methods. IQM over runs pooled across houses and seeds, with stratified "
         f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}).", "",
         f"![mAP50 per round]({figure.name})", "",
+        *[line for title, path in panels for line in (f"### {title}", "",
+                                                       f"![{title}]({path.name})", "")],
         "## Annotated data characteristics (Table I)", "",
         "| model | method | runs | object annotations per round | class entropy (bits) "
         "| F1 on annotated frames, rounds 1-3 (%) |",
@@ -208,6 +216,27 @@ def method_labels(methods: list[str]) -> dict[str, str]:
         else:
             labels[method] = method_name(method)
     return labels
+
+
+def comparisons(methods: list[str]) -> dict[str, list[str]]:
+    """The paper's comparisons among ``score / agent`` methods: for each agent run with
+    several scores, those methods (Figure 3: the scores with the Adaptive agent); for each
+    score run with several agents, those (Figure 5: the agents with Prediction
+    Discrepancy). Keys are titles in the paper's names; with no such group, all methods."""
+    by_agent: dict[str, list[str]] = defaultdict(list)
+    by_score: dict[str, list[str]] = defaultdict(list)
+    for m in methods:
+        score, _, agent = m.partition(" / ")
+        by_agent[agent].append(m)
+        by_score[score].append(m)
+    out: dict[str, list[str]] = {}
+    for agent, members in sorted(by_agent.items()):
+        if len(members) > 1:
+            out[f"Scores with the {_names(f'_ / {agent}')[1]} agent"] = members
+    for score, members in sorted(by_score.items()):
+        if len(members) > 1:
+            out[f"Agents with {_names(f'{score} / _')[0]}"] = members
+    return out or {"All methods": list(methods)}
 
 
 def _figure(curves: dict, path: Path) -> Path:

@@ -1,0 +1,354 @@
+"""Why a method ranks where it does: what each round selected, where the agent went, and how
+well each score ranks the frames of a buffer by the detector's real errors.
+
+Two kinds of measurement, both read from finished run folders:
+
+- :func:`selection_diagnostics` (files only, no rendering): per round, the fraction of
+  candidates scoring above 0, how much of the stage-1 pool was filled by ties at zero, where
+  the selected frames come from (the round that collected them, their distance to earlier
+  annotations, how many are empty, how many objects of the classes the initial detector was
+  weakest on) and how much of the house the agent has seen.
+- :func:`score_study` (renders the buffer again): for the frames a round ranked, each score
+  computed from the same predictions, against each frame's detection errors at IoU 0.5
+  (missed plus false boxes) read from the simulator's ground truth, at several confidence
+  thresholds and Prediction Discrepancy region settings. It answers whether a score points
+  at the frames the detector gets wrong, apart from the noise of retraining.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from eal.detections import Detections
+from eal.envs.protocol import GroundTruth
+from eal.errors import InputError
+from eal.evaluation import f1_score, match
+from eal.store import atomic_write_bytes, write_csv
+
+__all__ = ["diagnose", "frame_errors", "score_study", "selection_diagnostics", "spearman"]
+
+
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise InputError(f"diagnose: cannot read {str(path)!r}: {err}") from err
+
+
+def _house_lattice(house: int):
+    from eal._eal import Lattice
+    from eal.envs.house.env import HORIZONS_DEG, N_YAW
+    from eal.envs.house.generator import generate_house
+
+    return Lattice(generate_house(house).reachable, N_YAW, len(HORIZONS_DEG))
+
+
+def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
+                          lattice=None) -> list[dict]:
+    """Per round ``r >= 1`` of a finished suite run, what its selection took.
+
+    Args:
+        run_dir: a run folder (``config.json``, ``metrics.json``, ``trajectory.json``,
+            ``selections/``, ``oracle/``).
+        weak_fraction: the share of classes, weakest first by round-0 AP50 on the held-out
+            set (classes present there), counted as "weak".
+        lattice: the house's :class:`eal.Lattice`; by default built from the suite house.
+
+    Returns:
+        One dict per round with: ``round``; ``candidates``; ``score_nonzero_fraction`` (of
+        the candidates); ``pool_zero_fraction`` (of the stage-1 pool of 3A, frames whose
+        score is <= 0, i.e. taken by the tie rule); ``from_this_round`` (fraction of the
+        selected frames collected in this round); ``age_rounds`` (mean rounds between
+        collection and selection); ``empty_fraction`` (selected frames without an object);
+        ``objects_mean``; ``weak_class_share`` (of the selected objects, the share of weak
+        classes; NaN without objects); ``distance_to_annotated_m`` (mean over selected
+        frames of the distance, in metres on the 25 cm grid, to the nearest cell annotated
+        in an earlier round; NaN in round 1); ``coverage`` (fraction of the house's
+        reachable cells the trajectory has stood on by the end of the round).
+    """
+    run_dir = Path(run_dir)
+    config = _read(run_dir / "config.json")
+    if config.get("env", "house") != "house":
+        raise InputError("diagnose: selection diagnostics need a suite (house) run")
+    metrics = _read(run_dir / "metrics.json")["rounds"]
+    trajectory = _read(run_dir / "trajectory.json")["states"]
+    lattice = _house_lattice(int(config["house"])) if lattice is None else lattice
+    cells = lattice.states_of(np.asarray(trajectory, np.int64))[:, :2] if trajectory \
+        else np.zeros((0, 2), np.int64)
+    reachable_cells = int(np.asarray(lattice.reachable).sum())  # (H, W) bool
+    ap0 = np.asarray(metrics[0].get("ap50") or [], np.float64)
+    present = np.flatnonzero(np.isfinite(ap0))
+    n_weak = max(1, round(weak_fraction * len(present))) if len(present) else 0
+    weak = set(present[np.argsort(ap0[present], kind="stable")[:n_weak]].tolist())
+
+    rows, annotated_cells = [], np.zeros((0, 2), np.float64)
+    for m in metrics[1:]:
+        r = int(m["round"])
+        sel = _read(run_dir / "selections" / f"round_{r:02d}.json")
+        selected = sel["selected"]
+        frames = np.array([s["frame"] for s in selected], np.int64)
+        start_of = [0] + [int(x["buffer_frames"]) for x in metrics[1:]]
+        collected = np.searchsorted(np.asarray(start_of[1:]), frames, side="right") + 1
+        here = np.array([s["state"][:2] for s in selected], np.float64).reshape(-1, 2)
+        if len(annotated_cells) and len(here):
+            gaps = np.linalg.norm(here[:, None, :] - annotated_cells[None, :, :], axis=2)
+            distance = float(gaps.min(axis=1).mean() * 0.25)
+        else:
+            distance = float("nan")
+        classes: list[int] = []
+        for f in frames:
+            path = run_dir / "oracle" / f"frame_{int(f):06d}.json"
+            if path.exists():
+                classes.extend(int(c) for c in _read(path)["classes"])
+        objects = np.array([s["objects"] for s in selected], np.int64)
+        pool = np.array([p["score"] for p in sel.get("pool", [])], np.float64)
+        steps = int(m["steps"])
+        seen = {tuple(c) for c in cells[:steps].tolist()}
+        rows.append({
+            "round": r, "candidates": int(sel["candidates"]),
+            "score_nonzero_fraction": m.get("score_nonzero_fraction"),
+            "pool_zero_fraction": float(np.mean(pool <= 0)) if len(pool) else float("nan"),
+            "from_this_round": float(np.mean(collected == r)) if len(frames) else float("nan"),
+            "age_rounds": float(np.mean(r - collected)) if len(frames) else float("nan"),
+            "empty_fraction": float(np.mean(objects == 0)) if len(objects) else float("nan"),
+            "objects_mean": float(objects.mean()) if len(objects) else float("nan"),
+            "weak_class_share": (float(np.mean([c in weak for c in classes]))
+                                 if classes else float("nan")),
+            "distance_to_annotated_m": distance,
+            "coverage": len(seen) / max(1, reachable_cells),
+        })
+        annotated_cells = np.concatenate([annotated_cells, here])
+    return rows
+
+
+def frame_errors(predictions: Sequence[Detections], truths: Sequence[GroundTruth],
+                 iou_threshold: float = 0.5) -> np.ndarray:
+    """Per frame, missed objects plus false boxes at ``iou_threshold`` (class must match):
+    int64 ``(M,)``."""
+    out = np.zeros(len(predictions), np.int64)
+    for k, (pred, truth) in enumerate(zip(predictions, truths, strict=True)):
+        hits = match(pred, truth, iou_threshold)
+        out[k] = (len(truth) - int(hits.sum())) + int((~hits).sum())
+    return out
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of two float ``(M,)`` arrays (average ranks for ties);
+    NaN when either is constant."""
+    from scipy.stats import rankdata  # type: ignore[import-untyped]
+
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    if len(x) < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    return float(np.corrcoef(rankdata(x), rankdata(y))[0, 1])
+
+
+def _above(pred: Detections, conf: float) -> Detections:
+    keep = pred.scores >= conf
+    return Detections(pred.boxes[keep], pred.classes[keep], pred.scores[keep],
+                      None if pred.probs is None else pred.probs[keep])
+
+
+def score_study(run_dir: str | Path, *, round_index: int = 1,
+                confidences: Sequence[float] = (0.05, 0.1, 0.2, 0.3, 0.4),
+                regions: Sequence[tuple[float, float]] = ((24.0, 16.0), (12.0, 8.0), (0.0, 0.0)),
+                pool: int | None = None, seed: int = 0,
+                progress: Callable[[str], None] = print) -> list[dict]:
+    """How well each score ranks the candidates of one round by the detector's errors.
+
+    The buffer a round ranked (the frames collected up to ``round_index`` less those
+    annotated before it) is rendered again from the run's trajectory, with its ground
+    truth; the model that ranked it (``weights/round_{round_index - 1}.pt``) predicts each
+    frame once at the lowest confidence, and each confidence threshold keeps its boxes (NMS
+    keeps a box only against higher-scoring ones, so this equals predicting at that
+    threshold).
+
+    Args:
+        run_dir: a finished (or at least ``round_index``-rounds) suite run.
+        round_index: the round whose stage 1 is studied (1: the initial detector).
+        confidences: thresholds to study (the paper's is 0.2).
+        regions: ``(min_size, border)`` settings of Prediction Discrepancy to study, in
+            pixels of a 640 px frame as the paper states them (its are 24 and 16), scaled
+            to the run's frames as the run scales them.
+        pool: how many top frames to compare (default the run's 3A).
+        seed: for the Random score.
+
+    Returns:
+        One dict per (score, confidence, region setting): ``score``, ``conf``, ``min_size``,
+        ``border`` (as given, 640 px units; None for the other scores), ``frames``,
+        ``nonzero_fraction``, ``spearman_errors`` (rank correlation of the score with the
+        frame's errors), ``pool_errors_mean`` (mean errors of the top
+        ``pool`` frames, ties broken by the seeded order), ``all_errors_mean``,
+        ``pool_objects_mean``, ``all_objects_mean``, ``pool_empty_fraction``, ``pool_f1`` and
+        ``all_f1`` (the detector's F1 on the pool's frames and on all candidates: Table I's
+        F1 on annotated frames, before any selection).
+    """
+    from eal.config import RunConfig
+    from eal.consistency import frame_discrepancy, paper_thresholds
+    from eal.detector import Detector
+    from eal.envs.suite import suite_class_names, suite_env
+    from eal.scoring import ScoringContext, score
+
+    run_dir = Path(run_dir)
+    config = RunConfig.from_dict(_read(run_dir / "config.json"))
+    if config.env != "house":
+        raise InputError("diagnose: the score study needs a suite (house) run")
+    metrics = _read(run_dir / "metrics.json")["rounds"]
+    if not 1 <= round_index < len(metrics):
+        raise InputError(f"diagnose: round {round_index} is not a finished round of "
+                         f"{str(run_dir)!r} (it has {len(metrics) - 1})")
+    weights = run_dir / "weights" / f"round_{round_index - 1:02d}.pt"
+    n_frames = int(metrics[round_index]["buffer_frames"])
+    trajectory = _read(run_dir / "trajectory.json")["states"]
+    states: list[int] = list(dict.fromkeys(int(s) for s in trajectory))[:n_frames]
+    annotated = set()
+    for r in range(1, round_index):
+        annotated |= {s["frame"] for s in
+                      _read(run_dir / "selections" / f"round_{r:02d}.json")["selected"]}
+    candidates = np.array([f for f in range(len(states)) if f not in annotated], np.int64)
+    pool = 3 * config.annotations if pool is None else int(pool)
+
+    names = suite_class_names()
+    detector = Detector(replace(config.detector, conf=min(confidences)), names,
+                        run_dir / "detector", progress=None)
+    detector.load(weights)
+    frames, truths = [], []
+    with suite_env(config.house, image_size=config.detector.image_size) as env:
+        for s in states:
+            frames.append(env.teleport(s).rgb)
+            truths.append(env.ground_truth())
+        lattice, camera = env.lattice, env.camera
+    progress(f"score study: {len(states)} frames of house {config.house} rendered")
+    low = detector.predict(frames)
+    class_ap = np.nan_to_num(np.asarray(metrics[round_index - 1]["ap50"], np.float64))
+    order = np.random.default_rng(seed).permutation(len(candidates))
+
+    rows = []
+    for conf in confidences:
+        preds = [_above(p, conf) for p in low]
+        errors = frame_errors([preds[f] for f in candidates], [truths[f] for f in candidates])
+        objects = np.array([len(truths[f]) for f in candidates], np.int64)
+        all_f1 = f1_score([preds[f] for f in candidates], [truths[f] for f in candidates])
+        ctx = ScoringContext(lattice, camera, states, preds, np.random.default_rng(seed),
+                             truths=truths, class_ap=class_ap)
+        values: list[tuple[str, float | None, float | None, np.ndarray]] = []
+        for min_size, border in regions:
+            d = frame_discrepancy(lattice, states, preds, camera,
+                                  **paper_thresholds(camera.width, min_size, border)).frames
+            values.append(("discrepancy", float(min_size), float(border), d))
+        for name in ("count", "entropy", "random", "oracle"):
+            values.append((name, None, None, score(name, ctx)))
+        for name, size, edge, raw in values:
+            v = np.asarray(raw, np.float64)[candidates]
+            # Stage 1's rule: the highest scores, ties in a seeded order.
+            top = order[np.argsort(-v[order], kind="stable")][:pool]
+            rows.append({
+                "score": name, "conf": conf, "min_size": size, "border": edge,
+                "frames": len(candidates), "nonzero_fraction": float(np.mean(v > 0)),
+                "spearman_errors": spearman(v, errors),
+                "pool_errors_mean": float(errors[top].mean()),
+                "all_errors_mean": float(errors.mean()),
+                "pool_objects_mean": float(objects[top].mean()),
+                "all_objects_mean": float(objects.mean()),
+                "pool_empty_fraction": float(np.mean(objects[top] == 0)),
+                "pool_f1": f1_score([preds[f] for f in candidates[top]],
+                                    [truths[f] for f in candidates[top]]),
+                "all_f1": all_f1,
+            })
+    return rows
+
+
+_SELECTION_COLUMNS = ("score_nonzero_fraction", "pool_zero_fraction", "from_this_round",
+                      "age_rounds", "empty_fraction", "objects_mean", "weak_class_share",
+                      "distance_to_annotated_m", "coverage")
+_STUDY_COLUMNS = ("nonzero_fraction", "spearman_errors", "pool_errors_mean", "all_errors_mean",
+                  "pool_objects_mean", "pool_empty_fraction", "pool_f1", "all_f1")
+
+
+def _mean(values: list) -> float:
+    finite = [float(v) for v in values if v is not None and np.isfinite(float(v))]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
+def _cell(value: float) -> str:
+    return "" if not np.isfinite(value) else f"{value:.3f}"
+
+
+def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = False,
+             study_score: str | None = None, round_index: int = 1,
+             confidences: Sequence[float] = (0.05, 0.1, 0.2, 0.3, 0.4),
+             progress: Callable[[str], None] = print) -> Path:
+    """Diagnostics of every finished suite run under ``root``, written to ``out`` (default
+    ``root/diagnostics``): ``selection.csv`` (a row per run and round), ``score_study.csv``
+    (with ``study``: a row per run, score, confidence and region setting; on the runs of
+    ``study_score`` only when given) and ``diagnostics.md``, the means per method and round
+    and per score and setting. Returns the Markdown file's path."""
+    from eal.experiments.report import find_runs, method_name
+
+    runs = [r for r in find_runs(Path(root)) if _read(r.path / "config.json").get(
+        "env", "house") == "house"]
+    if not runs:
+        raise InputError(f"diagnose: no finished suite run under {str(root)!r}")
+    out = Path(out) if out is not None else Path(root) / "diagnostics"
+    out.mkdir(parents=True, exist_ok=True)
+    lattices: dict[int, object] = {}
+    selection_rows = []
+    for run in runs:
+        lattice = lattices.setdefault(run.house, _house_lattice(run.house))
+        for row in selection_diagnostics(run.path, lattice=lattice):
+            selection_rows.append({"method": run.method, "house": run.house, "seed": run.seed,
+                                   **row})
+    write_csv(out / "selection.csv", selection_rows)
+
+    lines = ["# eal diagnostics", "",
+             f"{len(runs)} finished runs under `{root}`. Means over runs (houses and seeds "
+             "pooled); `selection.csv` has every run.", "",
+             "## What each round selected", "",
+             "| method | round | " + " | ".join(_SELECTION_COLUMNS) + " |",
+             "| --- | --- | " + " | ".join("---" for _ in _SELECTION_COLUMNS) + " |"]
+    for method in sorted({r["method"] for r in selection_rows}):
+        mine = [r for r in selection_rows if r["method"] == method]
+        for rnd in sorted({r["round"] for r in mine}):
+            at = [r for r in mine if r["round"] == rnd]
+            lines.append(f"| {method_name(method)} | {rnd} | " + " | ".join(
+                _cell(_mean([r[c] for r in at])) for c in _SELECTION_COLUMNS) + " |")
+
+    if study:
+        studied = [r for r in runs if study_score is None or
+                   r.method.split(" / ")[0] == study_score]
+        if not studied:
+            raise InputError(f"diagnose: no finished run of score {study_score!r} to study")
+        study_rows = []
+        for k, run in enumerate(studied, 1):
+            progress(f"score study {k}/{len(studied)}: {run.path.name}")
+            for row in score_study(run.path, round_index=round_index,
+                                   confidences=confidences, progress=progress):
+                study_rows.append({"run": run.path.name, "house": run.house,
+                                   "seed": run.seed, **row})
+        write_csv(out / "score_study.csv", study_rows)
+        lines += ["", f"## How each score ranks round {round_index}'s candidates", "",
+                  f"On {len(studied)} runs' buffers, re-rendered with their ground truth; "
+                  "errors are missed objects plus false boxes at IoU 0.5; the pool is the "
+                  "top 3A by the score. Discrepancy's min size / border are in 640 px units.",
+                  "", "| score | conf | min size / border | " + " | ".join(_STUDY_COLUMNS)
+                  + " |", "| --- | --- | --- | " + " | ".join("---" for _ in _STUDY_COLUMNS)
+                  + " |"]
+        def setting(r: dict) -> tuple:
+            return r["score"], r["conf"], r["min_size"], r["border"]
+
+        keys = sorted({setting(r) for r in study_rows},
+                      key=lambda k: (k[1], k[0], -1.0 if k[2] is None else -k[2]))
+        for key in keys:
+            name, conf, size, border = key
+            at = [r for r in study_rows if setting(r) == key]
+            region = "" if size is None else f"{size:g} / {border:g}"
+            lines.append(f"| {name} | {conf:g} | {region} | " + " | ".join(
+                _cell(_mean([r[c] for r in at])) for c in _STUDY_COLUMNS) + " |")
+    report = out / "diagnostics.md"
+    atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
+    return report
