@@ -132,3 +132,37 @@ def test_training_skips_ultralytics_validation(tmp_path, monkeypatch):
     truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 2
     weights = det.retrain(write_yolo_dataset(tmp_path / "ds", frames, truths, ["a", "b"]), "r")
     assert weights.name == "last.pt" and weights.exists()
+
+
+class _RunsCode:
+    """Pickles as a call of ``os.system``: what a crafted weights file does."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_a_crafted_weights_file_never_runs(tmp_path):
+    import torch
+
+    from eal.detector import check_weights_file
+
+    marker = tmp_path / "ran"
+    crafted = tmp_path / "crafted.pt"
+    torch.save({"model": _RunsCode(marker)}, crafted)
+    det = Detector(DetectorConfig(image_size=64), ["a", "b"], tmp_path / "work")
+    with pytest.raises(eal.InputError, match="system"):
+        det.load(crafted)
+    with pytest.raises(eal.InputError, match="system"):
+        det._train(crafted, tmp_path / "data.yaml", 1, 0.01, "t")
+    assert not marker.exists()
+    not_torch = tmp_path / "photo.pt"
+    not_torch.write_bytes(b"\x89PNG not a checkpoint")
+    with pytest.raises(eal.InputError, match="not a readable torch checkpoint"):
+        check_weights_file(not_torch)
+    # The shipped weights (layers and tensors only) pass.
+    check_weights_file(Path(eal.__file__).parent / "weights" / "quick-yolov5nu-320.pt")

@@ -27,8 +27,8 @@ from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
 from eal.store import write_json
 
-__all__ = ["Detector", "DetectorConfig", "cache_dir", "file_sha256", "prepare_ultralytics",
-           "write_yolo_dataset"]
+__all__ = ["Detector", "DetectorConfig", "cache_dir", "check_weights_file", "file_sha256",
+           "prepare_ultralytics", "write_yolo_dataset"]
 
 TRAIN_AUGMENTATION = {"mosaic": 1.0, "fliplr": 0.5, "scale": 0.5}
 """The augmentation of every eal training (ultralytics' names; its other defaults apply)."""
@@ -77,6 +77,53 @@ def prepare_ultralytics() -> None:
 
 _TORCH_THREADS: int | None = None
 """torch's thread count before ultralytics first changes it (see :func:`_keep_threads`)."""
+
+
+_WEIGHT_LAYER_MODULES = ("torch.nn.modules.", "ultralytics.nn.")
+_WEIGHT_PLAIN_GLOBALS = frozenset({
+    "ultralytics.utils.IterableSimpleNamespace", "types.SimpleNamespace",
+    "pathlib.PosixPath", "pathlib.WindowsPath",
+})
+"""What a detector's ``.pt`` may construct besides torch's own safe types (tensors,
+containers, numbers): network layers (``torch.nn.Module`` classes of torch and ultralytics)
+and the plain records ultralytics stores (its training arguments, paths)."""
+
+
+def check_weights_file(path: str | os.PathLike) -> None:
+    """Refuses a weights file whose unpickling would run anything but building model layers.
+
+    ultralytics loads a ``.pt`` with full unpickling, which can run any code the file names;
+    eal first reads the file's pickle without running it (torch's checkpoint scan) and raises
+    :class:`eal.InputError` naming the first global outside network layers and plain records
+    (e.g. ``posix.system``), or when the file is not a torch checkpoint at all.
+    """
+    import importlib
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"detector: weights file {str(path)!r} does not exist")
+    try:
+        names = torch.serialization.get_unsafe_globals_in_checkpoint(str(path))
+    except Exception as err:  # a zip that is not a checkpoint, a truncated file, ...
+        raise InputError(f"detector: {str(path)!r} is not a readable torch checkpoint: "
+                         f"{err}") from err
+    for name in names:
+        if name in _WEIGHT_PLAIN_GLOBALS:
+            continue
+        module, _, attr = name.rpartition(".")
+        layer = None
+        if name.startswith(_WEIGHT_LAYER_MODULES):
+            try:
+                layer = getattr(importlib.import_module(module), attr, None)
+            except ImportError:
+                layer = None
+        if isinstance(layer, type) and issubclass(layer, torch.nn.Module):
+            continue
+        raise InputError(f"detector: refusing {str(path)!r}: loading it would run {name!r}, "
+                         f"which is not a network layer (a weights file may only build "
+                         f"layers; this one may be crafted to run code)")
 
 
 def _keep_threads(trainer) -> None:
@@ -416,8 +463,7 @@ class Detector:
         from ultralytics import YOLO
 
         weights = Path(weights)
-        if not weights.is_file():
-            raise InputError(f"detector: weights file {str(weights)!r} does not exist")
+        check_weights_file(weights)
         try:
             self._model = YOLO(str(weights))
         except Exception as err:
@@ -462,7 +508,10 @@ class Detector:
         resuming = resume and last.exists()
         if not resuming:
             log.unlink(missing_ok=True)
-        model = YOLO(str(last if resuming else init))
+        start = Path(last if resuming else init)
+        if start.suffix == ".pt":
+            check_weights_file(start)
+        model = YOLO(str(start))
         model.add_callback("on_pretrain_routine_start", _keep_threads)
         model.add_callback("on_pretrain_routine_end", _skip_validation)
         earlier = _epoch_log(log) if resuming else []
