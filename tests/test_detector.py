@@ -166,3 +166,21 @@ def test_a_crafted_weights_file_never_runs(tmp_path):
         check_weights_file(not_torch)
     # The shipped weights (layers and tensors only) pass.
     check_weights_file(Path(eal.__file__).parent / "weights" / "quick-yolov5nu-320.pt")
+
+
+def test_devices_resolve_or_fall_back_with_a_note(monkeypatch):
+    import torch
+
+    from eal.detector import resolve_device
+
+    assert resolve_device("cpu") == ("cpu", "")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    device, note = resolve_device("0")
+    assert device == "cpu" and "no CUDA" in note
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert resolve_device("cuda:0") == ("cuda:0", "")
+    with pytest.raises(eal.InputError, match="names CUDA device 7, but this machine has 1"):
+        resolve_device("cuda:7")
+    with pytest.raises(eal.InputError, match="CUDA device 1"):
+        resolve_device("0,1")

@@ -110,6 +110,16 @@ BAD_CONFIGS = [
     ({"detector": {"lr": 0.1}}, "unknown key"),
     ({"detector": 3}, "must be a table"),
     ({"resnet_weights": "/nonexistent.pt"}, "does not exist"),
+    # Values that used to pass the load and fail (or abort) minutes later.
+    ({"kappa": float("inf")}, "kappa must be a finite number"),
+    ({"kappa": True}, "kappa must be float"),
+    ({"forest_trees": 1099511627776}, "forest_trees must be at most 10,000"),
+    ({"candidates": 10**9}, "candidates must be at most"),
+    ({"detector": {"retrain_lr": float("inf")}}, "retrain_lr must be finite"),
+    ({"detector": {"pretrain_lr": float("nan")}}, "pretrain_lr must be finite"),
+    ({"detector": {"retrain_warmup_epochs": float("inf")}}, "retrain_warmup_epochs"),
+    ({"detector": {"device": "banana"}}, "device must be 'cpu'"),
+    ({"detector": {"device": "cuda:x"}}, "device must be 'cpu'"),
 ]
 
 

@@ -412,3 +412,13 @@ def test_the_cpu_replay_config_loads():
     assert config.env == "replay" and config.trajectories == 3 and config.rounds == 3
     assert config.detector.device == "cpu" and config.detector.retrain_freeze == 10
     assert PRESETS["robot"].trajectories == 10 and PRESETS["robot"].rounds == 5
+
+
+def test_label_studio_config_escapes_class_names(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    names = ['say "hi"', "a<b & c>d", "plain"]
+    folder = export_review(tmp_path / "b", [0], [np.zeros((8, 8, 3), np.uint8)],
+                           [_gt([[1, 1, 5, 5]], [0])], names)
+    root = ET.fromstring((folder / "label_config.xml").read_text())
+    assert [e.get("value") for e in root.iter("Label")] == names

@@ -34,6 +34,10 @@ def test_expand_and_bad_sweeps(tmp_path, sweep_file):
     spec = load_sweep(sweep_file)
     runs = expand(spec)
     assert len(runs) == 2 and len({name for name, _ in runs}) == 2
+    for workers in (-1, 0, 1.5):
+        with pytest.raises(eal.InputError, match="workers must be an int >= 1"):
+            run_sweep(spec, tmp_path / "never", workers=workers)
+    assert not (tmp_path / "never").exists()
     assert {cfg.score for _, cfg in runs} == {"discrepancy", "random"}
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"scores": "discrepancy"}))

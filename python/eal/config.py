@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -90,8 +91,13 @@ class RunConfig:
                              f"{self.surrogate!r}")
         if self.agent not in AGENTS:
             raise InputError(f"config: agent must be one of {sorted(AGENTS)}, got {self.agent!r}")
-        if not isinstance(self.kappa, int | float) or self.kappa < 0:
-            raise InputError(f"config: kappa must be a number >= 0, got {self.kappa!r}")
+        for name, cap in CAPS.items():
+            if getattr(self, name) > cap:
+                raise InputError(f"config: {name} must be at most {cap:,}, got "
+                                 f"{getattr(self, name)!r}")
+        if (isinstance(self.kappa, bool) or not isinstance(self.kappa, int | float)
+                or not math.isfinite(self.kappa) or self.kappa < 0):
+            raise InputError(f"config: kappa must be a finite number >= 0, got {self.kappa!r}")
         if self.env not in ENVS:
             raise InputError(f"config: env must be one of {list(ENVS)}, got {self.env!r}")
         if self.data is not None and not Path(self.data).is_dir():
@@ -115,6 +121,14 @@ class RunConfig:
         """The configuration a run directory's ``config.json`` holds (checked as a file is)."""
         data = {k: v for k, v in data.items() if k not in RUN_RECORD_KEYS}
         return _merge(PRESETS["quick"], data, "config.json")
+
+
+CAPS = {"forest_trees": 10_000, "candidates": 100_000, "rounds": 10_000,
+        "steps": 1_000_000, "annotations": 1_000_000, "eval_frames": 1_000_000,
+        "pool_factor": 1_000, "trajectories": 1_000_000}
+"""Upper bounds of the count settings: far above any experiment, low enough that a typo
+(``forest_trees = 1099511627776``) is an error at load instead of an allocation that
+aborts the process minutes later."""
 
 
 QUICK_DETECTOR = DetectorConfig(

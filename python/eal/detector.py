@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import re
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +30,7 @@ from eal.errors import EalError, InputError
 from eal.store import write_json
 
 __all__ = ["Detector", "DetectorConfig", "cache_dir", "check_weights_file", "file_sha256",
-           "prepare_ultralytics", "write_yolo_dataset"]
+           "prepare_ultralytics", "resolve_device", "write_yolo_dataset"]
 
 TRAIN_AUGMENTATION = {"mosaic": 1.0, "fliplr": 0.5, "scale": 0.5}
 """The augmentation of every eal training (ultralytics' names; its other defaults apply)."""
@@ -139,6 +141,28 @@ def _keep_threads(trainer) -> None:
         torch.set_num_threads(_TORCH_THREADS)
 
 
+_DEVICE = re.compile(r"cpu|mps|(cuda:)?\d+(,\d+)*")
+
+
+def resolve_device(device: str) -> tuple[str, str]:
+    """The device a detector will use for ``device`` (a checked setting), and a note when it
+    differs: a CUDA device on a machine without CUDA falls back to the CPU (said in the
+    note), a CUDA index the machine lacks is an :class:`eal.InputError`."""
+    import torch
+
+    if device in ("cpu", "mps"):
+        return device, ""
+    indices = [int(i) for i in device.removeprefix("cuda:").split(",")]
+    available = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if available == 0:
+        return "cpu", f"device {device!r} asked for, but this machine has no CUDA: using the CPU"
+    missing = [i for i in indices if i >= available]
+    if missing:
+        raise InputError(f"detector: device {device!r} names CUDA device {missing[0]}, but "
+                         f"this machine has {available} (0 to {available - 1})")
+    return device, ""
+
+
 @dataclass(frozen=True)
 class DetectorConfig:
     """Everything that defines a detector's training.
@@ -206,18 +230,22 @@ class DetectorConfig:
             ("pretrain_min_objects", self.pretrain_min_objects >= 0, ">= 0"),
             ("pretrain_epochs", self.pretrain_epochs >= 0, ">= 0"),
             ("retrain_epochs", self.retrain_epochs >= 1, ">= 1"),
-            ("pretrain_lr", self.pretrain_lr > 0, "> 0"),
-            ("retrain_lr", self.retrain_lr > 0, "> 0"),
+            ("pretrain_lr", 0 < self.pretrain_lr < math.inf, "finite and > 0"),
+            ("retrain_lr", 0 < self.retrain_lr < math.inf, "finite and > 0"),
             ("batch", self.batch >= 1, ">= 1"),
             ("retrain_nominal_batch", self.retrain_nominal_batch >= 1, ">= 1"),
             ("pretrain_nominal_batch", self.pretrain_nominal_batch >= 1, ">= 1"),
             ("pretrain_save_period", self.pretrain_save_period >= 0, ">= 0"),
-            ("retrain_warmup_epochs", self.retrain_warmup_epochs >= 0, ">= 0"),
+            ("retrain_warmup_epochs", 0 <= self.retrain_warmup_epochs < math.inf,
+             "finite and >= 0"),
             ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
         ]
         for name, ok, want in checks:
             if not ok:
                 raise InputError(f"detector: {name} must be {want}, got {getattr(self, name)!r}")
+        if not _DEVICE.fullmatch(str(self.device)):
+            raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
+                             f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")
         if not (self.model.endswith((".yaml", ".yml")) or self.model.endswith(".pt")):
             raise InputError(f"detector: model must be a yaml name or a .pt file, got "
                              f"{self.model!r}")
@@ -351,7 +379,10 @@ class Detector:
             raise InputError("detector: no class names")
         prepare_ultralytics()
         config.check_model()
-        self.config = config
+        device, note = resolve_device(config.device)
+        if note and progress is not None:
+            progress(f"detector: {note}")
+        self.config = replace(config, device=device)
         self.class_names = list(class_names)
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)

@@ -18,6 +18,7 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -173,7 +174,8 @@ def export_review(folder: str | Path, frames: Sequence[int], images: Sequence[np
     write_json(folder / "coco.json", {
         "images": coco_images, "annotations": coco_annotations,
         "categories": [{"id": k, "name": n} for k, n in enumerate(class_names)]})
-    labels = "".join(f'    <Label value="{n}"/>\n' for n in class_names)
+    # Class names are data: escaped, a name like 'a"b<c' stays one label of valid XML.
+    labels = "".join(f'    <Label value={quoteattr(str(n))}/>\n' for n in class_names)
     (folder / "label_config.xml").write_text(
         '<View>\n  <Image name="image" value="$image"/>\n'
         f'  <RectangleLabels name="label" toName="image">\n{labels}  </RectangleLabels>\n'

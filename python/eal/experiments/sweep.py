@@ -116,6 +116,9 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
               address: str | None = None, progress: Callable[[str], None] = print
               ) -> list[Path]:
     """Runs every unfinished run of ``spec`` under ``out``; returns every run's directory."""
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise InputError(f"sweep: workers must be an int >= 1, got {workers!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs = expand(spec)
