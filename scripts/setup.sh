@@ -29,12 +29,14 @@ if [ ! -x "$VENV/bin/python" ]; then
   python3 -m venv "$VENV"
   "$VENV/bin/python" -m pip install -q --upgrade pip
 fi
-# torch, ultralytics, MuJoCo, scikit-learn, transformers (the OWLv2 oracle) and the test
-# tools; pip skips what is installed.
-"$VENV/bin/python" -m pip install -q --upgrade-strategy only-if-needed \
-  "maturin>=1.9.4,<2" "numpy>=1.24" "scipy>=1.11" "scikit-learn>=1.3" "networkx>=3.2" \
-  "opencv-python-headless>=4.8" "mujoco>=3.1" "matplotlib>=3.7" "torch>=2.1" \
-  "torchvision>=0.16" "ultralytics>=8.3" "ray>=2.9" "transformers>=4.40" "tqdm>=4.60" "gymnasium>=1.0" "pytest>=8" "hypothesis>=6.100" "ruff>=0.5" "mypy>=1.18"
+# What eal's extras declare in pyproject.toml (the one list: everything `eal run`, `sweep`,
+# `report`, the Gymnasium environment, the OWLv2 oracle, Ray and the test tools need),
+# pinned by constraints.txt to the versions CI passed with; pip skips what is installed.
+"$VENV/bin/python" -c "import tomllib" 2>/dev/null || "$VENV/bin/python" -m pip install -q "tomli>=1.1"
+listed="$("$VENV/bin/python" scripts/requirements.py all dev)"
+mapfile -t requirements <<< "$listed"
+"$VENV/bin/python" -m pip install -q --upgrade-strategy only-if-needed -c constraints.txt \
+  "${requirements[@]}"
 # The extension, built in release mode and installed editable into the virtualenv.
 (. "$VENV/bin/activate" && maturin develop --release -q --manifest-path crates/eal_py/Cargo.toml)
 echo "setup: done ($VENV)"

@@ -79,3 +79,28 @@ def test_native_docstrings_say_what_each_function_does():
                  "Plan", "Forest"):
         doc = getattr(native, name).__doc__ or ""
         assert len(doc) > 120 and not doc.lstrip().startswith("See "), name
+
+
+def test_setup_installs_the_extras_pyproject_declares_pinned_by_constraints():
+    """One source of truth: scripts/setup.sh installs what pyproject.toml's extras list (via
+    scripts/requirements.py), and constraints.txt only pins packages those extras name."""
+    import re
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    listed = subprocess.run([sys.executable, str(root / "scripts" / "requirements.py"), "all",
+                             "dev"], capture_output=True, text=True, check=True).stdout
+    names = {re.split(r"[<>=!;\[ ]", line, maxsplit=1)[0].lower()
+             for line in listed.splitlines() if line.strip()}
+    assert {"torch", "ultralytics", "mujoco", "tqdm", "matplotlib", "scipy", "pytest"} <= names
+    pinned = {line.split("==")[0].strip().lower()
+              for line in (root / "constraints.txt").read_text().splitlines()
+              if line.strip() and not line.startswith("#")}
+    assert pinned and pinned <= names, pinned - names
+    setup = (root / "scripts" / "setup.sh").read_text()
+    assert "scripts/requirements.py all dev" in setup and "-c constraints.txt" in setup
+    assert "torch>=" not in setup  # no second, hand-kept list
+    bad = subprocess.run([sys.executable, str(root / "scripts" / "requirements.py"), "nope"],
+                         capture_output=True, text=True)
+    assert bad.returncode != 0 and "unknown extra" in bad.stderr
