@@ -85,6 +85,8 @@ def test_report_on_a_synthetic_results_folder(tmp_path):
     assert len(curves) == 1 + 2 * 3
     poi = (report.parent / "probability_of_improvement.csv").read_text()
     assert "discrepancy / adaptive,random / adaptive,1.0" in poi
+    assert "| discrepancy / adaptive | random / adaptive | 1.000" in text
+    assert "| 6 | 2 |" in text  # 6 runs each; P = 1 separates with 2
     table = (report.parent / "table1.csv").read_text()
     assert "4.5" in table.splitlines()[1] or "4.5" in table  # object annotations 3, 6 -> 4.5
     with pytest.raises(eal.InputError, match="no finished run"):
@@ -129,3 +131,16 @@ def test_a_folder_of_both_sweeps_gets_one_figure_per_comparison(tmp_path):
     assert "### Agents with Prediction Discrepancy" in text
     for k in (1, 2):
         assert (tmp_path / "report" / f"map50_comparison_{k}.png").stat().st_size > 1000
+
+
+def test_runs_to_separate_by_hand():
+    from eal.experiments.aggregate import runs_to_separate
+
+    # p = 0.75: Hanley-McNeil SE at n = 8 is 0.1258 (1.96 SE = 0.2466 < 0.25), at n = 7 0.1351.
+    assert runs_to_separate(0.75) == 8 and runs_to_separate(0.25) == 8
+    assert runs_to_separate(0.5) is None
+    needed = [runs_to_separate(p) for p in (0.55, 0.6, 0.7, 0.9)]
+    assert needed == sorted(needed, reverse=True) and needed[0] > 100
+    assert runs_to_separate(0.55, most=10) is None
+    with pytest.raises(eal.InputError):
+        runs_to_separate(1.5)

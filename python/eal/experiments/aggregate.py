@@ -14,7 +14,8 @@ import numpy as np
 
 from eal.errors import InputError
 
-__all__ = ["interquartile_mean", "probability_of_improvement", "stratified_bootstrap_ci"]
+__all__ = ["interquartile_mean", "probability_of_improvement", "runs_to_separate",
+           "stratified_bootstrap_ci"]
 
 
 def interquartile_mean(values: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -112,3 +113,27 @@ def probability_of_improvement(
     tail = (1 - confidence) / 2 * 100
     low, high = np.percentile(stats, [tail, 100 - tail])
     return point, float(low), float(high)
+
+
+def runs_to_separate(p: float, *, z: float = 1.96, most: int = 100_000) -> int | None:
+    """How many runs per method an observed probability of improvement ``p`` needs for its
+    95 % interval to leave 0.5, i.e. for the benchmark to tell the two methods apart.
+
+    The standard error of ``p`` (a Mann-Whitney statistic) is Hanley and McNeil's (1982)
+    with ``n`` runs of each method; the answer is the least ``n`` with
+    ``|p - 0.5| > z * SE(p, n)``. ``None`` when ``p`` is 0.5 (no number of runs separates
+    methods that tie) or more than ``most`` runs would be needed. An estimate for sizing a
+    sweep from a pilot, not a guarantee: ``p`` itself is measured with noise.
+    """
+    p = float(p)
+    if not 0.0 <= p <= 1.0 or not np.isfinite(p):
+        raise InputError(f"runs_to_separate: p must be in [0, 1], got {p!r}")
+    if p == 0.5:
+        return None
+    a = max(p, 1.0 - p)  # symmetric: how far from a tie either way
+    q1, q2 = a / (2.0 - a), 2.0 * a * a / (1.0 + a)
+    for n in range(2, most + 1):
+        se = np.sqrt((a * (1 - a) + (n - 1) * (q1 - a * a) + (n - 1) * (q2 - a * a)) / (n * n))
+        if a - 0.5 > z * se:
+            return n
+    return None

@@ -16,7 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from eal.errors import InputError
-from eal.experiments.aggregate import probability_of_improvement, stratified_bootstrap_ci
+from eal.experiments.aggregate import (
+    probability_of_improvement,
+    runs_to_separate,
+    stratified_bootstrap_ci,
+)
 from eal.store import atomic_write_bytes, write_csv
 
 __all__ = ["RunRecord", "comparisons", "find_runs", "make_report"]
@@ -140,7 +144,8 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
                 continue
             p, lo, hi = probability_of_improvement(xa, xb, seed=seed)
             poi_rows.append({"model": a[0], "x": a[1], "y": b[1], "p_x_beats_y": p,
-                             "ci_low": lo, "ci_high": hi})
+                             "ci_low": lo, "ci_high": hi, "runs": xa.size,
+                             "runs_to_separate": runs_to_separate(p)})
     write_csv(out / "probability_of_improvement.csv", poi_rows)
 
     figure = _figure(curves, out / "map50_by_round.png")
@@ -171,9 +176,15 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
                      + " | ".join(cells) + " |")
     if poi_rows:
         lines += ["", "## Probability of improvement (final round mAP50)", "",
-                  "| model | X | Y | P(X > Y) |", "| --- | --- | --- | --- |"]
+                  "The last column is the statistical power check: how many runs of each "
+                  "method the measured P(X > Y) would need for its 95 % interval to leave 0.5 "
+                  "(Hanley-McNeil standard error; - : a tie, no number of runs separates it).",
+                  "", "| model | X | Y | P(X > Y) | runs each | runs each to separate |",
+                  "| --- | --- | --- | --- | --- | --- |"]
         lines += [f"| {r['model']} | {r['x']} | {r['y']} | "
-                  f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'])} |" for r in poi_rows]
+                  f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'])} | {r['runs']} | "
+                  f"{'-' if r['runs_to_separate'] is None else r['runs_to_separate']} |"
+                  for r in poi_rows]
     report = out / "report.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
     return report
