@@ -422,3 +422,22 @@ def test_label_studio_config_escapes_class_names(tmp_path):
                            [_gt([[1, 1, 5, 5]], [0])], names)
     root = ET.fromstring((folder / "label_config.xml").read_text())
     assert [e.get("value") for e in root.iter("Label")] == names
+
+
+def test_fingerprint_covers_the_pretraining_labels_and_frames(tiny, tmp_path):
+    """The cached replay detector is named by the fingerprint: an edited pretrain.json or a
+    replaced pretraining image must name another detector, never reuse a stale one."""
+    import cv2
+
+    base = load_replay(tiny).fingerprint()
+    relabelled = _copy(tiny, tmp_path / "a")
+    _edit(relabelled, "pretrain.json",
+          lambda d: d["labels"][0].append({"class": "plant", "box": [1.0, 1.0, 9.0, 9.0]}))
+    assert load_replay(relabelled).fingerprint() != base
+    repainted = _copy(tiny, tmp_path / "b")
+    first = load_replay(repainted).pretrain.frames[0]
+    image = cv2.imread(str(first))
+    image[:8, :8] = 255 - image[:8, :8]
+    cv2.imwrite(str(first), image)
+    assert load_replay(repainted).fingerprint() != base
+    assert load_replay(_copy(tiny, tmp_path / "c")).fingerprint() == base

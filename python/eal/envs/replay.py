@@ -133,6 +133,13 @@ class Trajectory:
         return len(self.frames)
 
 
+def _relative(root: Path, path: Path) -> str:
+    try:
+        return Path(path).relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
+
+
 @dataclass(frozen=True)
 class LabelledFrames:
     """Labelled frames (the held-out and pretraining sets): paths and their labels."""
@@ -175,13 +182,21 @@ class ReplayDataset:
         return np.stack([self.read_frame(p) for p in paths])
 
     def fingerprint(self) -> str:
-        """A short hash of ``dataset.json`` and the file lists (names the cached detector)."""
+        """A short hash naming the cached detector pretrained on this dataset: of
+        ``dataset.json``, the trajectories' file lists, and the pretraining set's labels and
+        frames (their bytes), so that an edited ``pretrain.json`` or a replaced pretraining
+        image is a new detector, never a stale one."""
         import hashlib
 
-        blob = (self.root / "dataset.json").read_bytes()
-        for t in self.trajectories:
-            blob += "".join(map(str, t.frames)).encode()
-        return hashlib.sha256(blob).hexdigest()[:12]
+        digest = hashlib.sha256((self.root / "dataset.json").read_bytes())
+        for t in self.trajectories:  # paths within the dataset: a moved copy is the same
+            digest.update("".join(_relative(self.root, p) for p in t.frames).encode())
+        if self.pretrain is not None:
+            for path, label in zip(self.pretrain.frames, self.pretrain.labels, strict=True):
+                digest.update(Path(path).read_bytes())
+                digest.update(np.ascontiguousarray(label.boxes, np.float32).tobytes())
+                digest.update(np.ascontiguousarray(label.classes, np.int64).tobytes())
+        return digest.hexdigest()[:12]
 
 
 class ReplayEnv:
