@@ -175,7 +175,7 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
         regions: ``(min_size, border)`` settings of Prediction Discrepancy to study, in
             pixels of a 640 px frame as the paper states them (its are 24 and 16), scaled
             to the run's frames as the run scales them.
-        pool: how many top frames to compare (default the run's 3A).
+        pool: how many top frames to compare (default the run's stage-1 pool, 3A).
         seed: for the Random score.
 
     Returns:
@@ -186,7 +186,8 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
         ``pool`` frames, ties broken by the seeded order), ``all_errors_mean``,
         ``pool_objects_mean``, ``all_objects_mean``, ``pool_empty_fraction``, ``pool_f1`` and
         ``all_f1`` (the detector's F1 on the pool's frames and on all candidates: Table I's
-        F1 on annotated frames, before any selection).
+        F1 on annotated frames, before any selection), ``top_errors_mean`` (mean errors of
+        the top A frames: how much sharper a pool of A would be than one of 3A).
     """
     from eal.config import RunConfig
     from eal.consistency import frame_discrepancy, paper_thresholds
@@ -211,7 +212,8 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
         annotated |= {s["frame"] for s in
                       _read(run_dir / "selections" / f"round_{r:02d}.json")["selected"]}
     candidates = np.array([f for f in range(len(states)) if f not in annotated], np.int64)
-    pool = 3 * config.annotations if pool is None else int(pool)
+    pool = config.pool_factor * config.annotations if pool is None else int(pool)
+    top_a = min(pool, config.annotations)
 
     names = suite_class_names()
     detector = Detector(replace(config.detector, conf=min(confidences)), names,
@@ -259,6 +261,7 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
                 "pool_f1": f1_score([preds[f] for f in candidates[top]],
                                     [truths[f] for f in candidates[top]]),
                 "all_f1": all_f1,
+                "top_errors_mean": float(errors[top[:top_a]].mean()),
             })
     return rows
 
@@ -266,8 +269,9 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
 _SELECTION_COLUMNS = ("score_nonzero_fraction", "pool_zero_fraction", "from_this_round",
                       "age_rounds", "empty_fraction", "objects_mean", "weak_class_share",
                       "distance_to_annotated_m", "coverage")
-_STUDY_COLUMNS = ("nonzero_fraction", "spearman_errors", "pool_errors_mean", "all_errors_mean",
-                  "pool_objects_mean", "pool_empty_fraction", "pool_f1", "all_f1")
+_STUDY_COLUMNS = ("nonzero_fraction", "spearman_errors", "pool_errors_mean", "top_errors_mean",
+                  "all_errors_mean", "pool_objects_mean", "pool_empty_fraction", "pool_f1",
+                  "all_f1")
 
 
 def _mean(values: list) -> float:
