@@ -250,7 +250,7 @@ class DetectorConfig:
             raise InputError(f"detector: model must be a yaml name or a .pt file, got "
                              f"{self.model!r}")
         if self.model.endswith(".pt") and not Path(self.model).is_file():
-            raise InputError(f"detector: weights file {self.model!r} does not exist")
+            raise InputError(f"detector: model {self.model!r}: the weights file does not exist")
 
     def check_model(self) -> None:
         """Raises :class:`eal.InputError` when ``model`` names no ultralytics model yaml (a

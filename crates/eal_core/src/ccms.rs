@@ -57,6 +57,13 @@ fn validate(objects: &Objects, min_score: f32) -> Result<()> {
         ));
     }
     validate_offsets(objects.offsets, n)?;
+    let images = objects.offsets.len() - 1;
+    if images > MAX_IMAGES {
+        return Err(EalError::invalid(
+            "offsets",
+            format!("name {images} images; CCMS takes at most {MAX_IMAGES} (its output is M x M)"),
+        ));
+    }
     if !min_score.is_finite() || min_score < 0.0 {
         return Err(EalError::invalid(
             "min_score",
@@ -179,6 +186,10 @@ fn directed(
     (weighted(a, best_a), weighted(b, best_b))
 }
 
+/// The most images one CCMS call takes: its `(M, M)` `f32` output is then at most 1 GiB
+/// (a selection compares a pool of 3A frames and the annotated ones: hundreds).
+pub const MAX_IMAGES: usize = 16_384;
+
 /// The `(M, M)` CCMS matrix, row-major, computed in parallel over rows.
 pub fn ccms(objects: &Objects, min_score: f32) -> Result<Vec<f32>> {
     validate(objects, min_score)?;
@@ -286,5 +297,20 @@ mod tests {
             offsets: &[0, 2],
         };
         assert!(ccms(&objects, 0.05).is_err());
+    }
+
+    #[test]
+    fn too_many_images_is_an_error_before_any_allocation() {
+        // A million empty images: an M x M output of 4 TB, refused up front.
+        let offsets = vec![0i64; 1_000_001];
+        let objects = Objects {
+            classes: &[],
+            scores: &[],
+            features: &[],
+            dim: 1,
+            offsets: &offsets,
+        };
+        let err = ccms(&objects, 0.05).unwrap_err();
+        assert!(err.to_string().contains("at most 16384"), "{err}");
     }
 }

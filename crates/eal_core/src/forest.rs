@@ -61,10 +61,30 @@ impl Default for ForestParams {
     }
 }
 
+/// The most trees one forest may have: far above any use (scikit-learn's default is 100),
+/// low enough that a typo is an error instead of an allocation that aborts the process.
+pub const MAX_TREES: usize = 100_000;
+/// The most threads one fit may start.
+pub const MAX_THREADS: usize = 1024;
+/// The most points `predict_grid` evaluates in one call (its two outputs: 2 GiB of `f64`).
+pub const MAX_GRID_POINTS: usize = 1 << 27;
+
 impl ForestParams {
     fn validate(&self, n_features: usize) -> Result<()> {
-        if self.n_trees == 0 {
-            return Err(EalError::invalid("n_trees", "must be at least 1, got 0"));
+        if self.n_trees == 0 || self.n_trees > MAX_TREES {
+            return Err(EalError::invalid(
+                "n_trees",
+                format!("must be in 1..={MAX_TREES}, got {}", self.n_trees),
+            ));
+        }
+        if self.threads > MAX_THREADS {
+            return Err(EalError::invalid(
+                "threads",
+                format!(
+                    "must be in 0..={MAX_THREADS} (0: rayon's default), got {}",
+                    self.threads
+                ),
+            ));
         }
         if let Some(m) = self.max_features {
             if m == 0 || m > n_features {
@@ -710,9 +730,15 @@ impl Forest {
         }
         let mut points = 1usize;
         for &size in shape {
-            points = points.checked_mul(size).ok_or_else(|| {
-                EalError::invalid("shape", format!("{shape:?} has too many points"))
-            })?;
+            points = points
+                .checked_mul(size)
+                .filter(|&p| p <= MAX_GRID_POINTS)
+                .ok_or_else(|| {
+                    EalError::invalid(
+                        "shape",
+                        format!("{shape:?} has more than {MAX_GRID_POINTS} points"),
+                    )
+                })?;
         }
         for (f, feature) in features.iter().enumerate() {
             if feature.axis >= shape.len() {
@@ -1171,11 +1197,34 @@ mod tests {
                 max_bins: 1,
                 ..params(0)
             },
+            ForestParams {
+                n_trees: MAX_TREES + 1,
+                ..params(0)
+            },
+            ForestParams {
+                threads: 1 << 40,
+                ..params(0)
+            },
         ] {
             assert!(Forest::fit(&x, 2, &y, &p).is_err(), "{p:?}");
         }
         let forest = Forest::fit(&x, 2, &y, &params(0)).unwrap();
         assert!(forest.predict(&x[..3]).is_err());
+        let side = vec![0.0; 1 << 14];
+        let huge = forest.predict_grid(
+            &[1 << 14, 1 << 14],
+            &[
+                GridFeature {
+                    axis: 0,
+                    values: &side,
+                },
+                GridFeature {
+                    axis: 1,
+                    values: &side,
+                },
+            ],
+        );
+        assert!(huge.unwrap_err().to_string().contains("more than"));
         let rows = [0.0; 6];
         let short = [0.0; 4];
         assert!(forest

@@ -713,6 +713,14 @@ fn validate(lattice: &Lattice, ucb: &[f64], visited: &[bool], start: usize) -> R
             hi = if v > hi { v } else { hi };
         }
     }
+    // Normalising divides by the width: finite values whose width overflows (-1e308 and
+    // 1e308) would turn every weight into NaN, and a search on NaN weights never settles.
+    if !(hi - lo).is_finite() {
+        return Err(EalError::invalid(
+            "ucb",
+            format!("ranges from {lo:e} to {hi:e}, a width too large to normalise"),
+        ));
+    }
     Ok((lo, hi))
 }
 
@@ -863,6 +871,16 @@ mod tests {
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_ok());
         ucb[0] = f64::INFINITY;
         assert!(plan(&l, &ucb, &[false; 3], 0, Candidates::All).is_err());
+    }
+
+    #[test]
+    fn a_ucb_range_too_wide_to_normalise_is_an_error_not_a_hang() {
+        let l = Lattice::new(vec![true; 4], 2, 2, 8, 1).unwrap();
+        let mut ucb = vec![0.0; l.n_states()];
+        ucb[1] = -1e308;
+        ucb[2] = 1e308;
+        let err = plan(&l, &ucb, &[false; 4], 0, Candidates::All).unwrap_err();
+        assert!(err.to_string().contains("too large to normalise"), "{err}");
     }
 
     #[test]

@@ -148,3 +148,60 @@ pub fn count(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult
         )
     })
 }
+
+/// A bool argument: Python's `bool` or numpy's `bool_`, nothing else (`"no"`, 0 and 1 are
+/// refused, so that a mistyped flag is an error rather than a truthy value).
+pub fn flag(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<bool> {
+    let numpy_bool = obj
+        .get_type()
+        .fully_qualified_name()
+        .map(|n| {
+            let name = n.to_string();
+            name == "numpy.bool" || name == "numpy.bool_"
+        })
+        .unwrap_or(false);
+    let is_bool = obj.is_instance_of::<pyo3::types::PyBool>() || numpy_bool;
+    if !is_bool {
+        return Err(input_error(
+            py,
+            format!(
+                "{argument}: expected a bool, got {}",
+                obj.repr().map(|r| r.to_string()).unwrap_or_default()
+            ),
+        ));
+    }
+    obj.extract::<bool>()
+        .map_err(|_| input_error(py, format!("{argument}: expected a bool")))
+}
+
+/// A real-number argument (a Python or numpy int or float; not a bool).
+pub fn number(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<f64> {
+    let refuse = || {
+        input_error(
+            py,
+            format!(
+                "{argument}: expected a number, got {}",
+                obj.repr().map(|r| r.to_string()).unwrap_or_default()
+            ),
+        )
+    };
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(refuse());
+    }
+    obj.extract::<f64>().map_err(|_| refuse())
+}
+
+/// Whether `obj` is a scalar int (Python's, or a 0-d numpy integer), not an array.
+pub fn is_scalar_int(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() || obj.extract::<i64>().is_err() {
+        return Ok(false);
+    }
+    if !obj.hasattr("ndim")? {
+        return Ok(true);
+    }
+    Ok(obj
+        .getattr("ndim")?
+        .extract::<usize>()
+        .map(|d| d == 0)
+        .unwrap_or(false))
+}

@@ -41,8 +41,9 @@ pub struct Forest {
 impl Forest {
     #[staticmethod]
     #[pyo3(signature = (x, y, *, n_trees = None, max_features = None, min_samples_split = None,
-                        min_samples_leaf = None, max_depth = None, bootstrap = true,
-                        max_bins = None, seed = None, threads = None))]
+                        min_samples_leaf = None, max_depth = None, bootstrap = None,
+                        max_bins = None, seed = None, threads = None),
+           text_signature = "(x, y, *, n_trees=None, max_features=None, min_samples_split=None, min_samples_leaf=None, max_depth=None, bootstrap=True, max_bins=None, seed=None, threads=None)")]
     #[allow(clippy::too_many_arguments)]
     fn fit(
         py: Python<'_>,
@@ -53,7 +54,7 @@ impl Forest {
         min_samples_split: Option<&Bound<'_, PyAny>>,
         min_samples_leaf: Option<&Bound<'_, PyAny>>,
         max_depth: Option<&Bound<'_, PyAny>>,
-        bootstrap: bool,
+        bootstrap: Option<&Bound<'_, PyAny>>,
         max_bins: Option<&Bound<'_, PyAny>>,
         seed: Option<&Bound<'_, PyAny>>,
         threads: Option<&Bound<'_, PyAny>>,
@@ -70,7 +71,7 @@ impl Forest {
             min_samples_leaf: optional_count(py, min_samples_leaf, "min_samples_leaf")?
                 .unwrap_or(defaults.min_samples_leaf),
             max_depth: optional_count(py, max_depth, "max_depth")?,
-            bootstrap,
+            bootstrap: bootstrap.map_or(Ok(true), |b| convert::flag(py, b, "bootstrap"))?,
             max_bins: optional_count(py, max_bins, "max_bins")?.unwrap_or(defaults.max_bins),
             seed: convert::seed(py, seed)?,
             threads: optional_count(py, threads, "threads")?.unwrap_or(defaults.threads),

@@ -25,8 +25,25 @@ fn rect_arg(obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Rect> {
     Ok([s[0], s[1], s[2], s[3]])
 }
 
-fn ignore_arg(py: Python<'_>, min_size: f64, border: f64) -> PyResult<Ignore> {
-    let ignore = Ignore { min_size, border };
+/// An optional number argument, `default` when not given.
+fn optional_number(
+    py: Python<'_>,
+    obj: Option<&Bound<'_, PyAny>>,
+    argument: &str,
+    default: f64,
+) -> PyResult<f64> {
+    obj.map_or(Ok(default), |v| convert::number(py, v, argument))
+}
+
+fn ignore_arg(
+    py: Python<'_>,
+    min_size: Option<&Bound<'_, PyAny>>,
+    border: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Ignore> {
+    let ignore = Ignore {
+        min_size: optional_number(py, min_size, "min_size", 24.0)?,
+        border: optional_number(py, border, "border", 16.0)?,
+    };
     ignore.validate().map_err(|e| crate::error::to_py(py, e))?;
     Ok(ignore)
 }
@@ -39,7 +56,10 @@ fn ignore_arg(py: Python<'_>, min_size: f64, border: f64) -> PyResult<Ignore> {
 /// `min_size` or within `border` pixels of the region's edge may go unmatched. Returns the
 /// per-class count difference of the two frames' boxes in the overlap, an int.
 #[pyfunction]
-#[pyo3(signature = (boxes_a, classes_a, boxes_b, classes_b, region_a, region_b, min_size = 24.0, border = 16.0))]
+#[pyo3(
+    signature = (boxes_a, classes_a, boxes_b, classes_b, region_a, region_b, min_size = None, border = None),
+    text_signature = "(boxes_a, classes_a, boxes_b, classes_b, region_a, region_b, min_size=24.0, border=16.0)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn discrepancy(
     py: Python<'_>,
@@ -49,8 +69,8 @@ pub fn discrepancy(
     classes_b: &Bound<'_, PyAny>,
     region_a: &Bound<'_, PyAny>,
     region_b: &Bound<'_, PyAny>,
-    min_size: f64,
-    border: f64,
+    min_size: Option<&Bound<'_, PyAny>>,
+    border: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<u32> {
     let ba = convert::array::<f64>(boxes_a, "boxes_a", Kind::F64, Some(&[None, Some(4)]))?;
     let ca = convert::array::<i64>(classes_a, "classes_a", Kind::I64, Some(&[None]))?;
@@ -81,7 +101,10 @@ pub fn discrepancy(
 /// `(P,)` pair discrepancies and float64 `(F,)` per-frame means over the pairs each frame takes
 /// part in (0 for none). Runs in parallel without the GIL.
 #[pyfunction]
-#[pyo3(signature = (boxes, classes, offsets, pairs, regions_a, regions_b, min_size = 24.0, border = 16.0, frame_size = None))]
+#[pyo3(
+    signature = (boxes, classes, offsets, pairs, regions_a, regions_b, min_size = None, border = None, frame_size = None),
+    text_signature = "(boxes, classes, offsets, pairs, regions_a, regions_b, min_size=24.0, border=16.0, frame_size=None)"
+)]
 #[allow(clippy::too_many_arguments)]
 pub fn discrepancy_batch<'py>(
     py: Python<'py>,
@@ -91,8 +114,8 @@ pub fn discrepancy_batch<'py>(
     pairs: &Bound<'py, PyAny>,
     regions_a: &Bound<'py, PyAny>,
     regions_b: &Bound<'py, PyAny>,
-    min_size: f64,
-    border: f64,
+    min_size: Option<&Bound<'_, PyAny>>,
+    border: Option<&Bound<'_, PyAny>>,
     frame_size: Option<(f64, f64)>,
 ) -> PyResult<ArrayPair<'py, i64, f64>> {
     let boxes = convert::array::<f64>(boxes, "boxes", Kind::F64, Some(&[None, Some(4)]))?;
@@ -126,15 +149,19 @@ pub fn discrepancy_batch<'py>(
 /// `features`, int `(M + 1,)` `offsets` per image. Objects scoring `min_score` or less are
 /// ignored. Returns the symmetric float32 `(M, M)` similarity in `[-1, 1]`.
 #[pyfunction]
-#[pyo3(signature = (classes, scores, features, offsets, min_score = 0.05))]
+#[pyo3(
+    signature = (classes, scores, features, offsets, min_score = None),
+    text_signature = "(classes, scores, features, offsets, min_score=0.05)"
+)]
 pub fn ccms<'py>(
     py: Python<'py>,
     classes: &Bound<'py, PyAny>,
     scores: &Bound<'py, PyAny>,
     features: &Bound<'py, PyAny>,
     offsets: &Bound<'py, PyAny>,
-    min_score: f32,
+    min_score: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let min_score = optional_number(py, min_score, "min_score", 0.05)? as f32;
     let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
     let n = classes.len();
     let scores = convert::array::<f32>(scores, "scores", Kind::F32, Some(&[Some(n)]))?;
@@ -158,14 +185,14 @@ pub fn ccms<'py>(
 /// medoids already (the annotated frames); `seed` seeds the first free medoid when nothing is
 /// fixed. Returns int64 `(k,)` free medoids and int64 `(M,)` each point's medoid.
 #[pyfunction]
-#[pyo3(signature = (similarity, k, fixed = None, seed = None, max_iter = 100))]
+#[pyo3(signature = (similarity, k, fixed = None, seed = None, max_iter = None), text_signature = "(similarity, k, fixed=None, seed=None, max_iter=100)")]
 pub fn kmedoids<'py>(
     py: Python<'py>,
     similarity: &Bound<'py, PyAny>,
     k: &Bound<'py, PyAny>,
     fixed: Option<&Bound<'py, PyAny>>,
     seed: Option<&Bound<'py, PyAny>>,
-    max_iter: i64,
+    max_iter: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<ArrayPair<'py, i64, i64>> {
     let sim = convert::array::<f32>(similarity, "similarity", Kind::F32, Some(&[None, None]))?;
     let (m, m2) = (sim.shape()[0], sim.shape()[1]);
@@ -176,8 +203,10 @@ pub fn kmedoids<'py>(
         ));
     }
     let k = convert::count(py, k, "k")?;
-    let max_iter = usize::try_from(max_iter)
-        .map_err(|_| input_error(py, format!("max_iter: must be >= 0, got {max_iter}")))?;
+    let max_iter = match max_iter {
+        Some(v) => convert::count(py, v, "max_iter")?,
+        None => 100,
+    };
     let fixed: Vec<usize> = match fixed {
         None => Vec::new(),
         Some(f) if f.is_none() => Vec::new(),

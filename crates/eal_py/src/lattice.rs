@@ -59,27 +59,25 @@ fn prefix(err: eal_core::EalError, argument: &str) -> eal_core::EalError {
 #[pymethods]
 impl Lattice {
     #[new]
-    #[pyo3(signature = (reachable, n_yaw = 8, n_pitch = 4))]
+    #[pyo3(signature = (reachable, n_yaw = None, n_pitch = None), text_signature = "(reachable, n_yaw=8, n_pitch=4)")]
     fn new(
         py: Python<'_>,
         reachable: &Bound<'_, PyAny>,
-        n_yaw: i64,
-        n_pitch: i64,
+        n_yaw: Option<&Bound<'_, PyAny>>,
+        n_pitch: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let mask = convert::array::<bool>(reachable, "reachable", Kind::Bool, Some(&[None, None]))?;
         let (h, w) = (mask.shape()[0], mask.shape()[1]);
-        let to_count = |v: i64, name: &str| {
-            usize::try_from(v)
-                .map_err(|_| input_error(py, format!("{name}: must be >= 0, got {v}")))
+        let n_yaw = match n_yaw {
+            Some(v) => convert::count(py, v, "n_yaw")?,
+            None => 8,
         };
-        let inner = CoreLattice::new(
-            convert::slice(&mask).to_vec(),
-            h,
-            w,
-            to_count(n_yaw, "n_yaw")?,
-            to_count(n_pitch, "n_pitch")?,
-        )
-        .map_err(|e| to_py(py, e))?;
+        let n_pitch = match n_pitch {
+            Some(v) => convert::count(py, v, "n_pitch")?,
+            None => 4,
+        };
+        let inner = CoreLattice::new(convert::slice(&mask).to_vec(), h, w, n_yaw, n_pitch)
+            .map_err(|e| to_py(py, e))?;
         Ok(Lattice { inner })
     }
 
@@ -365,7 +363,7 @@ pub fn plan(
             }
             Candidates::All
         }
-        Some(c) if c.extract::<i64>().is_ok() && !c.hasattr("shape")? => Candidates::Random {
+        Some(c) if convert::is_scalar_int(c)? => Candidates::Random {
             n: convert::count(py, c, "candidates")?,
             seed,
         },

@@ -1,0 +1,179 @@
+"""Hostile input, as a user could give it: each case must raise ``eal.InputError`` whose
+message names the offending value, never a ``TypeError``, an ``OverflowError``, a panic, a
+hang or an aborted process. The native API's cases with huge sizes also run in a
+subprocess, where an abort (an allocation failure is not a panic) would show as a signal."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import eal
+
+OPEN = np.ones((3, 3), bool)
+L = eal.Lattice(OPEN, 8, 1)
+Z = np.zeros(L.shape)
+V = np.zeros((3, 3), bool)
+X = np.random.default_rng(0).random((20, 2))
+Y = np.random.default_rng(1).random(20)
+E4 = np.zeros((0, 4))
+E0 = np.zeros(0, np.int64)
+R = [0.0, 0.0, 10.0, 10.0]
+SIM = np.eye(3, dtype=np.float32)
+WIDE = Z.copy()
+WIDE[0, 0, 0, 0], WIDE[2, 2, 0, 0] = -1e308, 1e308
+
+NATIVE = [
+    ("Lattice n_yaw float", lambda: eal.Lattice(OPEN, 8.0), "n_yaw", "8.0"),
+    ("Lattice n_pitch 2**64", lambda: eal.Lattice(OPEN, 8, 2**64), "n_pitch",
+     "18446744073709551616"),
+    ("Lattice n_yaw bool", lambda: eal.Lattice(OPEN, True), "n_yaw", "bool"),
+    ("Lattice n_yaw 5", lambda: eal.Lattice(OPEN, 5), "n_yaw", "5"),
+    ("Lattice reachable 1-d", lambda: eal.Lattice(np.ones(3, bool)), "reachable", "(3)"),
+    ("Lattice reachable str", lambda: eal.Lattice("house"), "reachable", "dtype bool"),
+    ("state outside", lambda: L.state(10**6), "1000000", "outside"),
+    ("step action 9", lambda: L.step(0, 9), "action", "9"),
+    ("plan candidates bool", lambda: eal.plan(L, Z, V, 0, candidates=True), "candidates", "bool"),
+    ("plan candidates text", lambda: eal.plan(L, Z, V, 0, candidates="some"), "candidates", "some"),
+    ("plan candidates 0", lambda: eal.plan(L, Z, V, 0, candidates=0), "candidates", "0"),
+    ("plan ucb NaN", lambda: eal.plan(L, np.full(L.shape, np.nan), V, 0), "ucb", "NaN"),
+    ("plan ucb too wide", lambda: eal.plan(L, WIDE, V, 0), "ucb", "1e308"),
+    ("plan ucb shape", lambda: eal.plan(L, np.zeros((3, 3)), V, 0), "ucb", "(3, 3)"),
+    ("plan start outside", lambda: eal.plan(L, Z, V, 10**6), "start", "1000000"),
+    ("plan seed -1", lambda: eal.plan(L, Z, V, 0, seed=-1), "seed", "-1"),
+    ("plan seed 2**64", lambda: eal.plan(L, Z, V, 0, seed=2**64), "seed", "18446744073709551616"),
+    ("plan lattice", lambda: eal.plan("L", Z, V, 0), "lattice", "eal.Lattice"),
+    ("Forest n_trees 2**40", lambda: eal.Forest.fit(X, Y, n_trees=2**40), "n_trees",
+     "1099511627776"),
+    ("Forest n_trees 0", lambda: eal.Forest.fit(X, Y, n_trees=0), "n_trees", "0"),
+    ("Forest threads 2**40", lambda: eal.Forest.fit(X, Y, threads=2**40), "threads",
+     "1099511627776"),
+    ("Forest bootstrap 'no'", lambda: eal.Forest.fit(X, Y, bootstrap="no"), "bootstrap", "no"),
+    ("Forest bootstrap 1", lambda: eal.Forest.fit(X, Y, bootstrap=1), "bootstrap", "1"),
+    ("Forest max_bins 1", lambda: eal.Forest.fit(X, Y, max_bins=1), "max_bins", "1"),
+    ("Forest y length", lambda: eal.Forest.fit(X, Y[:3]), "y", "3"),
+    ("Forest x NaN", lambda: eal.Forest.fit(np.full((4, 2), np.nan), Y[:4]), "x", "NaN"),
+    ("discrepancy min_size str",
+     lambda: eal.discrepancy(E4, E0, E4, E0, R, R, min_size="x"), "min_size", "x"),
+    ("discrepancy border bool",
+     lambda: eal.discrepancy(E4, E0, E4, E0, R, R, border=True), "border", "True"),
+    ("discrepancy min_size -1",
+     lambda: eal.discrepancy(E4, E0, E4, E0, R, R, min_size=-1.0), "min_size", "-1"),
+    ("discrepancy region short", lambda: eal.discrepancy(E4, E0, E4, E0, R[:3], R),
+     "region_a", "3"),
+    ("discrepancy boxes shape",
+     lambda: eal.discrepancy(np.zeros((1, 3)), np.zeros(1, np.int64), E4, E0, R, R),
+     "boxes_a", "3"),
+    ("ccms million empty images",
+     lambda: eal.ccms(E0, np.zeros(0, np.float32), np.zeros((0, 4), np.float32),
+                      np.zeros(10**6 + 1, np.int64)), "offsets", "1000000"),
+    ("ccms min_score str",
+     lambda: eal.ccms(E0, np.zeros(0, np.float32), np.zeros((0, 4), np.float32),
+                      np.zeros(1, np.int64), min_score="low"), "min_score", "low"),
+    ("kmedoids max_iter 2**64", lambda: eal.kmedoids(SIM, 1, max_iter=2**64), "max_iter",
+     "18446744073709551616"),
+    ("kmedoids max_iter -1", lambda: eal.kmedoids(SIM, 1, max_iter=-1), "max_iter", "-1"),
+    ("kmedoids k 4 of 3", lambda: eal.kmedoids(SIM, 4), "k", "4"),
+    ("kmedoids not square", lambda: eal.kmedoids(np.zeros((2, 3), np.float32), 1),
+     "similarity", "(2, 3)"),
+]
+
+
+@pytest.mark.parametrize(("name", "call", "argument", "value"), NATIVE,
+                         ids=[c[0] for c in NATIVE])
+def test_native_bad_inputs_are_input_errors_naming_the_value(name, call, argument, value):
+    with pytest.raises(eal.InputError) as err:
+        call()
+    message = str(err.value)
+    assert argument in message and value in message, message
+
+
+def test_numpy_scalars_are_accepted_where_ints_are():
+    lattice = eal.Lattice(OPEN, np.int64(8), np.int32(1))
+    plan = eal.plan(lattice, Z, V, np.int64(0), candidates=np.int64(5), seed=np.uint64(3))
+    assert len(plan.candidates) == 5
+    assert eal.Forest.fit(X, Y, n_trees=np.int64(3), bootstrap=np.bool_(False)).n_trees == 3
+
+
+HUGE = [
+    "eal.Forest.fit(x, y, n_trees=2**40)",
+    "eal.Forest.fit(x, y, threads=2**40)",
+    "eal.ccms(np.zeros(0, np.int64), np.zeros(0, np.float32), np.zeros((0, 4), np.float32),"
+    " np.zeros(10**6 + 1, np.int64))",
+    "f = eal.Forest.fit(x, y, n_trees=2); f.predict_grid((1 << 16, 1 << 16), (0, 1), "
+    "[np.zeros(1 << 16), np.zeros(1 << 16)])",
+    "l = eal.Lattice(np.ones((3, 3), bool), 8, 1); u = np.zeros(l.shape);"
+    " u[0, 0, 0, 0], u[2, 2, 0, 0] = -1e308, 1e308;"
+    " eal.plan(l, u, np.zeros((3, 3), bool), 0, candidates='all')",
+]
+
+
+@pytest.mark.parametrize("call", HUGE)
+def test_huge_sizes_fail_cleanly_in_a_subprocess(call):
+    """An abort or a runaway would kill or hang the child: it must exit 0 after an
+    InputError, within the timeout."""
+    code = ("import numpy as np, eal\n"
+            "x = np.random.default_rng(0).random((20, 2)); y = x[:, 0]\n"
+            f"try:\n    {call}\nexcept eal.InputError as err:\n    print('refused:', err)\n"
+            "else:\n    raise SystemExit('accepted')\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0 and "refused:" in done.stdout, done.stdout + done.stderr
+
+
+CONFIGS = [
+    ({"rounds": -1}, "rounds", "-1"),
+    ({"steps": "200"}, "steps", "200"),
+    ({"annotations": 1.5}, "annotations", "1.5"),
+    ({"seed": -3}, "seed", "-3"),
+    ({"kappa": float("inf")}, "kappa", "inf"),
+    ({"kappa": "three"}, "kappa", "three"),
+    ({"forest_trees": 2**40}, "forest_trees", "1099511627776"),
+    ({"candidates": 0}, "candidates", "0"),
+    ({"score": "magic"}, "score", "magic"),
+    ({"agent": "teleport"}, "agent", "teleport"),
+    ({"env": "unity"}, "env", "unity"),
+    ({"oracle": "human"}, "oracle", "human"),
+    ({"detector": {"conf": 1.5}}, "conf", "1.5"),
+    ({"detector": {"nms_iou": 0}}, "nms_iou", "0"),
+    ({"detector": {"retrain_lr": float("inf")}}, "retrain_lr", "inf"),
+    ({"detector": {"device": "cuda:x"}}, "device", "cuda:x"),
+    ({"detector": {"image_size": 100}}, "image_size", "100"),
+    ({"detector": {"model": "/no/such.pt"}}, "model", "/no/such.pt"),
+    ({"detector": {"batch": 0}}, "batch", "0"),
+]
+
+
+@pytest.mark.parametrize(("data", "key", "value"), CONFIGS, ids=[c[1] for c in CONFIGS])
+def test_bad_config_values_are_refused_at_load_naming_them(tmp_path, data, key, value):
+    from eal.config import load_config
+
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(eal.InputError) as err:
+        load_config("quick", path)
+    assert key in str(err.value) and value in str(err.value), str(err.value)
+
+
+CLI = [
+    (["run", "--preset", "huge"], "huge"),
+    (["run", "--score", "magic"], "magic"),
+    (["sweep", "--config", "/no/sweep.toml", "--out", "x"], "/no/sweep.toml"),
+    (["report", "/no/folder"], "/no/folder"),
+    (["diagnose", "/no/folder"], "/no/folder"),
+    (["diagnose", ".", "--confidences", "2"], "2.0"),
+    (["pretrain", "--image-size", "100"], "100"),
+]
+
+
+@pytest.mark.parametrize(("argv", "value"), CLI, ids=[" ".join(a) for a, _ in CLI])
+def test_cli_bad_input_prints_eal_error_and_exits_2(argv, value, capsys):
+    from eal.cli import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("eal: error:") and value in err, err
