@@ -184,3 +184,10 @@ def test_devices_resolve_or_fall_back_with_a_note(monkeypatch):
         resolve_device("cuda:7")
     with pytest.raises(eal.InputError, match="CUDA device 1"):
         resolve_device("0,1")
+
+
+def test_torch_devices_of_the_settings():
+    from eal.detector import torch_device
+
+    assert [str(torch_device(d)) for d in ("cpu", "0", "cuda:1", "0,1")] == [
+        "cpu", "cuda:0", "cuda:1", "cuda:0"]

@@ -144,6 +144,16 @@ def _keep_threads(trainer) -> None:
 _DEVICE = re.compile(r"cpu|mps|(cuda:)?\d+(,\d+)*")
 
 
+def torch_device(device: str):
+    """The ``torch.device`` of a resolved device setting (``"0,1"``: the first of them; the
+    detector predicts on one device)."""
+    import torch
+
+    if device in ("cpu", "mps"):
+        return torch.device(device)
+    return torch.device(f"cuda:{device.removeprefix('cuda:').split(',')[0]}")
+
+
 def resolve_device(device: str) -> tuple[str, str]:
     """The device a detector will use for ``device`` (a checked setting), and a note when it
     differs: a CUDA device on a machine without CUDA falls back to the CPU (said in the
@@ -607,7 +617,8 @@ class Detector:
         if self._model is None:
             raise EalError("detector: no model loaded")
         conf = self.config.conf if conf is None else conf
-        net = self._model.model
+        device = torch_device(self.config.device)
+        net = self._model.model.to(device)
         net.eval()
         size = self.config.image_size
         nc = len(self.class_names)
@@ -622,7 +633,7 @@ class Detector:
                 if (h, w) != (size, size):
                     rgb = cv2.resize(rgb, (size, size), interpolation=cv2.INTER_LINEAR)
                 tensors.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1))
-            x = torch.stack(tensors).float().div_(255.0)
+            x = torch.stack(tensors).to(device).float().div_(255.0)
             with torch.no_grad():
                 raw = net(x)
                 raw = raw[0] if isinstance(raw, list | tuple) else raw
