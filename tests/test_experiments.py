@@ -127,6 +127,7 @@ def test_a_folder_of_both_sweeps_gets_one_figure_per_comparison(tmp_path):
         _fake_run(tmp_path, "random", 1000, seed, 0.3)
         _fake_run(tmp_path, "discrepancy", 1000, seed, 0.4, agent="frontier")
     text = make_report(tmp_path, repetitions=100).read_text()
+    assert "Too few runs" not in text  # 2 seeds of the house
     assert "### Scores with the Adaptive agent" in text
     assert "### Agents with Prediction Discrepancy" in text
     for k in (1, 2):
@@ -144,3 +145,10 @@ def test_runs_to_separate_by_hand():
     assert runs_to_separate(0.55, most=10) is None
     with pytest.raises(eal.InputError):
         runs_to_separate(1.5)
+
+
+def test_one_seed_a_house_is_flagged(tmp_path):
+    for house in (1000, 1001):
+        _fake_run(tmp_path, "discrepancy", house, 0, 0.5)
+        _fake_run(tmp_path, "random", house, 0, 0.3)
+    assert "Too few runs for intervals" in make_report(tmp_path, repetitions=50).read_text()

@@ -148,6 +148,7 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
                              "runs_to_separate": runs_to_separate(p)})
     write_csv(out / "probability_of_improvement.csv", poi_rows)
 
+    fewest = min(_strata(members, lambda r: 0.0).shape[1] for members in groups.values())
     figure = _figure(curves, out / "map50_by_round.png")
     panels = []
     groups_of = comparisons(sorted({method for _, method in curves}))
@@ -161,6 +162,10 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
         f"{len({r.house for r in runs})} houses, {len({r.seed for r in runs})} seeds, "
         f"{len(groups)} methods. IQM over runs pooled across houses and seeds, with stratified "
         f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}).", "",
+        *([f"**Too few runs for intervals:** some method has {fewest} run(s) of a house; the "
+           "bootstrap resamples seeds within each house, so its intervals have no width, and "
+           "probabilities of improvement of 0 or 1 from so few runs overstate the power.", ""]
+          if fewest < 2 else []),
         f"![mAP50 per round]({figure.name})", "",
         *[line for title, path in panels for line in (f"### {title}", "",
                                                        f"![{title}]({path.name})", "")],
