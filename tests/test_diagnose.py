@@ -108,3 +108,19 @@ def test_spearman_matches_scipy(pairs):
         assert np.isnan(mine)
     else:
         assert mine == pytest.approx(spearmanr(x, y).statistic, abs=1e-9)
+
+
+def test_collection_figure_draws_each_rounds_first_pick(run_folder, tmp_path):
+    import cv2
+
+    from eal.experiments.diagnose import collection_figure
+
+    out, _ = run_folder
+    (out / "annotations" / "images").mkdir(parents=True)
+    for frame in (1, 2):
+        cv2.imwrite(str(out / "annotations" / "images" / f"frame{frame:06d}.png"),
+                    np.full((32, 32, 3), 90 * frame, np.uint8))
+    path = collection_figure([out, out], tmp_path / "fig.png", labels=["a", "b"])
+    assert path.stat().st_size > 2000
+    with pytest.raises(eal.InputError):
+        collection_figure([], tmp_path / "none.png")

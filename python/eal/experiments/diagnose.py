@@ -30,7 +30,8 @@ from eal.errors import InputError
 from eal.evaluation import f1_score, match
 from eal.store import atomic_write_bytes, write_csv
 
-__all__ = ["diagnose", "frame_errors", "score_study", "selection_diagnostics", "spearman"]
+__all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
+           "selection_diagnostics", "spearman"]
 
 
 def _read(path: Path) -> dict:
@@ -322,6 +323,19 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
             lines.append(f"| {method_name(method)} | {rnd} | " + " | ".join(
                 _cell(_mean([r[c] for r in at])) for c in _SELECTION_COLUMNS) + " |")
 
+    blocks: dict[tuple[int, int], list] = {}
+    for run in runs:
+        blocks.setdefault((run.house, run.seed), []).append(run)
+    shown = [(key, members) for key, members in sorted(blocks.items()) if len(members) > 1]
+    if shown:
+        (house, seed), members = shown[0]
+        members = sorted(members, key=lambda r: r.method)
+        figure = collection_figure([r.path for r in members], out / "collection.png",
+                                   labels=[method_name(r.method) for r in members])
+        lines += ["", f"## The first frame each method selected, rounds 1-4 (house {house}, "
+                  f"seed {seed}; the paper's Figure 4)", "", f"![collected frames]"
+                  f"({figure.name})"]
+
     if study:
         studied = [r for r in runs if study_score is None or
                    r.method.split(" / ")[0] == study_score]
@@ -356,3 +370,57 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     report = out / "diagnostics.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
     return report
+
+
+def collection_figure(run_dirs: Sequence[str | Path], path: str | Path, *,
+                      rounds: int = 4, labels: Sequence[str] | None = None) -> Path:
+    """The paper's Figure 4 for one house and seed: a row per run (one method each), the
+    first frame its selection took in each of the first ``rounds`` rounds, with the oracle's
+    boxes and class names drawn. Frames come from the run's annotation images; a round the
+    run does not have stays blank. Writes a PNG at ``path`` and returns it."""
+    import cv2
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dirs = [Path(d) for d in run_dirs]
+    if not run_dirs:
+        raise InputError("diagnose: collection_figure needs at least one run")
+    labels = [d.name for d in run_dirs] if labels is None else list(labels)
+    rounds = max(1, min(rounds, max(len(_read(d / "metrics.json")["rounds"]) - 1
+                                    for d in run_dirs)))
+    fig, axes = plt.subplots(len(run_dirs), rounds, figsize=(2.4 * rounds, 2.5 * len(run_dirs)),
+                             squeeze=False)
+    for row, (run_dir, label) in enumerate(zip(run_dirs, labels, strict=True)):
+        names = _read(run_dir / "metrics.json").get("class_names", [])
+        for r in range(1, rounds + 1):
+            ax = axes[row][r - 1]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if row == 0:
+                ax.set_title(f"round {r}", fontsize=9)
+            if r == 1:
+                ax.set_ylabel(label, fontsize=9)
+            selection = run_dir / "selections" / f"round_{r:02d}.json"
+            if not selection.exists() or not _read(selection)["selected"]:
+                continue
+            frame = int(_read(selection)["selected"][0]["frame"])
+            image = cv2.imread(str(run_dir / "annotations" / "images" / f"frame{frame:06d}.png"))
+            if image is None:
+                continue
+            ax.imshow(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+            answer = run_dir / "oracle" / f"frame_{frame:06d}.json"
+            truth = _read(answer) if answer.exists() else {"boxes": [], "classes": []}
+            for (x0, y0, x1, y1), c in zip(truth["boxes"], truth["classes"], strict=True):
+                ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1,
+                                           color="yellow"))
+                name = names[int(c)] if int(c) < len(names) else str(c)
+                ax.text(x0, y0, name, fontsize=5, color="black",
+                        bbox={"facecolor": "yellow", "pad": 0.5, "lw": 0})
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
