@@ -104,3 +104,62 @@ def test_setup_installs_the_extras_pyproject_declares_pinned_by_constraints():
     bad = subprocess.run([sys.executable, str(root / "scripts" / "requirements.py"), "nope"],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "unknown extra" in bad.stderr
+
+
+def test_every_third_party_import_is_declared_by_an_extra():
+    """What eal imports (at module level or inside functions) comes from a distribution that
+    pyproject.toml declares, directly or as a dependency of one it declares: a user who
+    installs the extras never meets a ModuleNotFoundError for an undeclared package."""
+    import re
+    import subprocess
+    import sys
+    from importlib import metadata
+
+    root = Path(__file__).resolve().parents[1]
+    imported: dict[str, set[str]] = {}
+    for path in (root / "python" / "eal").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            for name in names:
+                top = name.split(".")[0]
+                if top != "eal" and top not in sys.stdlib_module_names:
+                    imported.setdefault(top, set()).add(path.name)
+
+    def requirement_names(lines):
+        return {re.split(r"[<>=!;\[ ~]", r.strip(), maxsplit=1)[0].lower().replace("_", "-")
+                for r in lines if r.strip()}
+
+    def extra(*extras):
+        listed = subprocess.run([sys.executable, str(root / "scripts" / "requirements.py"),
+                                 *extras], capture_output=True, text=True, check=True).stdout
+        return requirement_names(listed.splitlines())
+
+    def closure(names):
+        seen, todo = set(), list(names)
+        while todo:
+            name = todo.pop()
+            if name in seen:
+                continue
+            seen.add(name)
+            try:
+                requires = metadata.requires(name) or []
+            except metadata.PackageNotFoundError:
+                continue
+            todo += requirement_names(r for r in requires if "extra ==" not in r)
+        return seen
+
+    declared = closure(extra("all", "thor"))
+    providers = {k: {d.lower().replace("_", "-") for d in v}
+                 for k, v in metadata.packages_distributions().items()}
+    providers.setdefault("ai2thor", {"ai2thor"})  # not installable here (needs its build)
+    missing = {module: sorted(where) for module, where in imported.items()
+               if not providers.get(module, {module}) & declared}
+    assert not missing, f"imported but no extra declares them: {missing}"
+    # What `eal run` itself needs is in eal[run], not only in some other extra.
+    run = closure(extra("run"))
+    for module in ("tqdm", "matplotlib", "cv2", "mujoco", "torch", "ultralytics", "sklearn"):
+        assert providers.get(module, {module}) & run, module
