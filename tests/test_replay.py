@@ -441,3 +441,22 @@ def test_fingerprint_covers_the_pretraining_labels_and_frames(tiny, tmp_path):
     cv2.imwrite(str(first), image)
     assert load_replay(repainted).fingerprint() != base
     assert load_replay(_copy(tiny, tmp_path / "c")).fingerprint() == base
+
+
+def test_frames_of_the_wrong_size_or_kind_are_said_at_load(tiny, tmp_path):
+    import cv2
+
+    from eal.envs.replay import image_size
+
+    wrong = _copy(tiny, tmp_path / "size")
+    cv2.imwrite(str(wrong / "images/t001/0002.png"), np.zeros((10, 20, 3), np.uint8))
+    with pytest.raises(ReplayDataError, match=r"0002\.png' is 20x10, the camera is 128x128"):
+        load_replay(wrong)
+    junk = _copy(tiny, tmp_path / "junk")
+    (junk / "images/heldout/0001.png").write_bytes(b"not an image at all")
+    with pytest.raises(ReplayDataError, match="is not a PNG or JPEG image"):
+        load_replay(junk)
+    jpeg = tmp_path / "frame.jpg"
+    cv2.imwrite(str(jpeg), np.zeros((48, 64, 3), np.uint8))
+    assert image_size(jpeg) == (64, 48)
+    assert image_size(tiny / "images/t000/0000.png") == (128, 128)

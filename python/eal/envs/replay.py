@@ -140,6 +140,36 @@ def _relative(root: Path, path: Path) -> str:
         return str(path)
 
 
+def image_size(path: Path) -> tuple[int, int] | None:
+    """``(width, height)`` of a PNG or JPEG from its header alone; None for anything else
+    (or a header too damaged to read)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(26)
+            if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+                return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+            if head[:2] != b"\xff\xd8":
+                return None
+            fh.seek(2)
+            while True:  # JPEG: walk the segments to the first start-of-frame marker
+                marker = fh.read(2)
+                if len(marker) < 2 or marker[0] != 0xFF:
+                    return None
+                if marker[1] in (0xD8, 0x01) or 0xD0 <= marker[1] <= 0xD7:
+                    continue
+                length = int.from_bytes(fh.read(2), "big")
+                if 0xC0 <= marker[1] <= 0xCF and marker[1] not in (0xC4, 0xC8, 0xCC):
+                    body = fh.read(5)
+                    if len(body) < 5:
+                        return None
+                    return int.from_bytes(body[3:5], "big"), int.from_bytes(body[1:3], "big")
+                if length < 2:
+                    return None
+                fh.seek(length - 2, 1)
+    except OSError:
+        return None
+
+
 @dataclass(frozen=True)
 class LabelledFrames:
     """Labelled frames (the held-out and pretraining sets): paths and their labels."""
@@ -291,6 +321,23 @@ class _Checker:
             return None
         return full
 
+    def frame(self, value: object, where: str, camera: Camera) -> Path | None:
+        """A frame's path, checked to be a PNG or JPEG of the camera's size (from its
+        header: a dataset of 10,000 frames loads in a moment, and a wrong frame is said at
+        load, not after pretraining)."""
+        full = self.path(value, where)
+        if full is None:
+            return None
+        size = image_size(full)
+        if size is None:
+            self.fail(f"{where}: {value!r} is not a PNG or JPEG image")
+            return None
+        if size != (camera.width, camera.height):
+            self.fail(f"{where}: {value!r} is {size[0]}x{size[1]}, the camera is "
+                      f"{camera.width}x{camera.height}")
+            return None
+        return full
+
     def json(self, path: Path, where: str) -> object | None:
         try:
             return json.loads(path.read_text())
@@ -348,7 +395,7 @@ def _labelled_set(check: _Checker, name: str, classes: dict[str, int],
         return None
     frames, labels = [], []
     for k, (f, lab) in enumerate(zip(data["frames"], data["labels"], strict=True)):
-        p = check.path(f, f"{name}: frame {k}")
+        p = check.frame(f, f"{name}: frame {k}", camera)
         gt = check.labels(lab, f"{name}: labels of frame {k}", classes, camera)
         if p is not None and gt is not None:
             frames.append(p)
@@ -379,7 +426,7 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
     if not frames:
         check.fail(f"{rel}: no steps")
         return None
-    paths = [check.path(f, f"{rel}: frame {k}") for k, f in enumerate(frames)]
+    paths = [check.frame(f, f"{rel}: frame {k}", camera) for k, f in enumerate(frames)]
     pose_rows = []
     for k, pose in enumerate(poses):
         where = f"{rel}: pose {k}"
