@@ -94,8 +94,36 @@ def test_collection_buffer_keeps_one_frame_per_state():
     a = np.zeros((4, 4, 3), np.uint8)
     assert buf.add(a, 5, Detections.empty()) == 0
     assert buf.add(a + 1, 7, Detections.empty()) == 1
-    assert buf.add(a + 2, 5, Detections.empty()) == 0
-    assert len(buf) == 2 and buf.frames[0][0, 0, 0] == 2
+    seen_again = Detections(np.array([[0, 0, 2, 2]]), np.array([1]), np.array([0.5]))
+    assert buf.add(a + 2, 5, seen_again) == 0
+    # One view per state: its frame is kept (written once), its prediction is the newest.
+    assert len(buf) == 2 and buf.frames[0][0, 0, 0] == 0 and len(buf.predictions[0]) == 1
+
+
+def test_frames_on_disk_are_written_once_read_on_demand_and_adopted(tmp_path):
+    from eal.frames import FrameStore
+
+    store = FrameStore(tmp_path / "frames", cache=2)
+    frames = [np.full((8, 8, 3), k, np.uint8) for k in range(5)]
+    for k, rgb in enumerate(frames):
+        assert store.append(rgb, key=(k, 10 * k)) == k
+    assert len(store) == 5 and len(list((tmp_path / "frames").glob("frame_*.npy"))) == 5
+    assert store.nbytes_in_memory() == 2 * frames[0].nbytes  # only the cache stays
+    assert [int(f[0, 0, 0]) for f in store] == [0, 1, 2, 3, 4]
+    assert [int(f[0, 0, 0]) for f in store[1:3]] == [1, 2] and int(store[-1][0, 0, 0]) == 4
+    with pytest.raises(IndexError):
+        store[5]
+    # A new attempt takes over the frames whose keys match, dropping what came after.
+    again = FrameStore(tmp_path / "frames")
+    assert not again.adopt([(0, 0), (1, 99)])
+    assert again.adopt([(0, 0), (1, 10), (2, 20)]) and len(again) == 3
+    assert len(list((tmp_path / "frames").glob("frame_*.npy"))) == 3
+    assert int(again[2][0, 0, 0]) == 2
+    again.clear()
+    assert len(again) == 0 and not list((tmp_path / "frames").glob("frame_*"))
+    buffer = CollectionBuffer(frames=FrameStore(tmp_path / "b"))
+    buffer.add(frames[3], 7, Detections.empty())
+    assert buffer.adopt([7]) is False  # only an empty buffer adopts
 
 
 BAD_CONFIGS = [

@@ -25,6 +25,7 @@ from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import Environment, GroundTruth
 from eal.evaluation import class_entropy, f1_score
 from eal.features import make_encoder
+from eal.frames import FrameStore
 from eal.scoring import ScoringContext, score
 from eal.selection import FrameObjects, select
 from eal.store import atomic_write_bytes, read_json, write_csv, write_json
@@ -38,7 +39,7 @@ class CollectionBuffer:
     key (by default its state: in a simulator, frames seen from one state are one view) to
     its frame id. Frame ids are stable: a frame keeps its id in both buffers."""
 
-    frames: list[np.ndarray] = field(default_factory=list)
+    frames: FrameStore = field(default_factory=FrameStore)
     states: list[int] = field(default_factory=list)
     predictions: list[Detections] = field(default_factory=list)
     index: dict[object, int] = field(default_factory=dict)
@@ -50,15 +51,27 @@ class CollectionBuffer:
         if frame is None:
             frame = len(self.frames)
             self.index[key] = frame
-            self.frames.append(rgb)
+            self.frames.append(rgb, key)
             self.states.append(state)
             self.predictions.append(prediction)
-        else:
-            self.frames[frame], self.predictions[frame] = rgb, prediction
+        else:  # the same view again (its frame is kept): its newest prediction
+            self.predictions[frame] = prediction
         return frame
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def adopt(self, states: list[int]) -> bool:
+        """Takes over the frames of ``states`` (one per state, keyed by it) that an
+        interrupted attempt left in the store's folder, with empty predictions; False (and
+        nothing changed) when they are not all there."""
+        if len(self) or not self.frames.adopt(states):
+            return False
+        for frame, state in enumerate(states):
+            self.index[state] = frame
+            self.states.append(state)
+            self.predictions.append(Detections.empty())
+        return True
 
 
 class ActiveLearningRounds:
@@ -446,6 +459,8 @@ class RoundLoop(ActiveLearningRounds):
         super().__init__(config, detector, eval_frames, eval_truths, out, oracle=oracle,
                          progress=progress)
         self.env = env
+        # Frames on disk, never all in memory (a paper-budget run collects ~4,000 of 640 px).
+        self.buffer = CollectionBuffer(frames=FrameStore(self.out / "frames"))
         self.visited = np.zeros((env.lattice.height, env.lattice.width), bool)
         self.trajectory: list[int] = []
         self._state = 0
@@ -460,6 +475,7 @@ class RoundLoop(ActiveLearningRounds):
         self.agent = agent_cls(ctx, **kwargs)
 
     def _begin(self) -> None:
+        self.buffer.frames.clear()
         self._state = self.env.reset(seed=self.config.seed).state
 
     def _scoring_context(self) -> ScoringContext:
@@ -512,8 +528,12 @@ class RoundLoop(ActiveLearningRounds):
                 "agent": self.agent.state_dict()}
 
     def _restore_buffer(self, state: dict) -> None:
-        for s in state["buffer_states"]:
-            obs = self.env.teleport(int(s))
+        states = [int(s) for s in state["buffer_states"]]
+        if self.buffer.adopt(states):  # the frames the interrupted attempt wrote
+            return
+        self.buffer.frames.clear()
+        for s in states:  # else rendered again: a simulator's view is its state
+            obs = self.env.teleport(s)
             self.buffer.add(obs.rgb, obs.state, Detections.empty())
 
     def _restore_extra(self, state: dict) -> None:

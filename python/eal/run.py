@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -46,6 +47,10 @@ def run_rounds(loop, out: Path, progress: Callable[[str], None], resume: bool) -
         plot_run(loop, Path(out) / "plots")
     except ImportError:  # matplotlib is optional
         progress("matplotlib is not installed: no plots")
+    frames = loop.buffer.frames
+    if frames.folder is not None:  # kept while a resume could read them; re-renderable after
+        frames.clear()
+        shutil.rmtree(frames.folder, ignore_errors=True)
     return metrics
 
 
