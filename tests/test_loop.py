@@ -121,6 +121,17 @@ def test_frames_on_disk_are_written_once_read_on_demand_and_adopted(tmp_path):
     assert int(again[2][0, 0, 0]) == 2
     again.clear()
     assert len(again) == 0 and not list((tmp_path / "frames").glob("frame_*"))
+    # By reference (a replay dataset's files): nothing is written, each read goes to the file.
+    reads = []
+    by_ref = FrameStore(reader=lambda ref: reads.append(ref) or frames[ref], cache=1)
+    for k in range(3):
+        by_ref.append(frames[k], ref=k)
+    assert [int(f[0, 0, 0]) for f in by_ref] == [0, 1, 2] and reads == [0, 1, 2]
+    assert int(by_ref[2][0, 0, 0]) == 2 and reads == [0, 1, 2]  # the cached one
+    with pytest.raises(eal.InputError, match="needs each frame's ref"):
+        by_ref.append(frames[0])
+    with pytest.raises(eal.InputError, match="not both"):
+        FrameStore(tmp_path / "x", reader=lambda ref: frames[0])
     buffer = CollectionBuffer(frames=FrameStore(tmp_path / "b"))
     buffer.add(frames[3], 7, Detections.empty())
     assert buffer.adopt([7]) is False  # only an empty buffer adopts

@@ -6,7 +6,9 @@ writes each frame once, atomically, as its own ``.npy`` file named by its id and
 (the lattice state in a simulator), and reads frames back on demand, keeping only the most
 recent few in memory; whatever asks for frames (selection, the encoder, the annotation
 dataset, the refresh after retraining) reads them one batch at a time. Without a folder it
-is a plain in-memory list, for tests and small runs.
+is a plain in-memory list, for tests and small runs. With a ``reader`` it holds references
+(a replay dataset's frame paths) and reads each frame from its file when asked: recorded
+frames are never copied.
 """
 
 from __future__ import annotations
@@ -14,8 +16,9 @@ from __future__ import annotations
 import os
 import re
 from collections import OrderedDict
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,14 +33,22 @@ class FrameStore(Sequence[np.ndarray]):
     Args:
         folder: where frames go (created; frames an earlier attempt left there are reused
             by :meth:`adopt`, or removed by :meth:`clear`); ``None`` keeps them in memory.
-        cache: how many recently used frames stay in memory (on disk only).
+        cache: how many recently used frames stay in memory (on disk or by reference).
+        reader: reads a frame from the reference :meth:`append` was given (then nothing is
+            written); exclusive with ``folder``.
     """
 
-    def __init__(self, folder: str | os.PathLike | None = None, cache: int = 64) -> None:
+    def __init__(self, folder: str | os.PathLike | None = None, cache: int = 64,
+                 reader: Callable[[Any], np.ndarray] | None = None) -> None:
         if cache < 0:
             raise InputError(f"frames: cache must be >= 0, got {cache}")
+        if folder is not None and reader is not None:
+            raise InputError("frames: a store keeps frames in a folder or by reference, "
+                             "not both")
         self.folder = Path(folder) if folder is not None else None
         self.cache = cache
+        self.reader = reader
+        self._refs: list[Any] = []
         self._memory: list[np.ndarray] = []
         self._keys: list[str] = []
         self._recent: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -64,11 +75,17 @@ class FrameStore(Sequence[np.ndarray]):
             os.fsync(fh.fileno())
         os.replace(tmp, path)
 
-    def append(self, rgb: np.ndarray, key: object = "") -> int:
-        """Adds a frame (``key`` names it on disk, e.g. its state); returns its id."""
+    def append(self, rgb: np.ndarray, key: object = "", ref: Any = None) -> int:
+        """Adds a frame (``key`` names it on disk, e.g. its state; ``ref`` is where the
+        reader finds it); returns its id."""
         rgb = np.ascontiguousarray(rgb, np.uint8)
         index = len(self)
-        if self.folder is None:
+        if self.reader is not None:
+            if ref is None:
+                raise InputError("frames: a store by reference needs each frame's ref")
+            self._refs.append(ref)
+            self._remember(index, rgb)
+        elif self.folder is None:
             self._memory.append(rgb)
         else:
             name = self._name(key)
@@ -81,6 +98,8 @@ class FrameStore(Sequence[np.ndarray]):
         """Replaces frame ``index`` (a view seen again)."""
         index = self._check(index)
         rgb = np.ascontiguousarray(rgb, np.uint8)
+        if self.reader is not None:
+            raise InputError("frames: a store by reference cannot replace a frame")
         if self.folder is None:
             self._memory[index] = rgb
         else:
@@ -107,6 +126,7 @@ class FrameStore(Sequence[np.ndarray]):
         """Empties the store (and its folder's frames)."""
         self._memory.clear()
         self._keys.clear()
+        self._refs.clear()
         self._recent.clear()
         if self.folder is not None and self.folder.is_dir():
             for path in self.folder.glob("frame_*"):
@@ -115,6 +135,8 @@ class FrameStore(Sequence[np.ndarray]):
     # ----------------------------------------------------------------- reading
 
     def __len__(self) -> int:
+        if self.reader is not None:
+            return len(self._refs)
         return len(self._memory) if self.folder is None else len(self._keys)
 
     def _check(self, index: int) -> int:
@@ -135,13 +157,16 @@ class FrameStore(Sequence[np.ndarray]):
         if isinstance(index, slice):
             return [self[k] for k in range(*index.indices(len(self)))]
         index = self._check(int(index))
-        if self.folder is None:
+        if self.folder is None and self.reader is None:
             return self._memory[index]
         hit = self._recent.get(index)
         if hit is not None:
             self._recent.move_to_end(index)
             return hit
-        rgb = np.load(self._path(index, self._keys[index]), allow_pickle=False)
+        if self.reader is not None:
+            rgb = np.asarray(self.reader(self._refs[index]), np.uint8)
+        else:
+            rgb = np.load(self._path(index, self._keys[index]), allow_pickle=False)
         self._remember(index, rgb)
         return rgb
 
@@ -151,5 +176,6 @@ class FrameStore(Sequence[np.ndarray]):
 
     def nbytes_in_memory(self) -> int:
         """Bytes of frames held in memory now (all of them without a folder)."""
-        frames = self._memory if self.folder is None else self._recent.values()
+        frames = self._memory if self.folder is None and self.reader is None \
+            else self._recent.values()
         return int(sum(f.nbytes for f in frames))

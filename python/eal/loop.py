@@ -45,13 +45,15 @@ class CollectionBuffer:
     index: dict[object, int] = field(default_factory=dict)
 
     def add(self, rgb: np.ndarray, state: int, prediction: Detections,
-            key: object = None) -> int:
+            key: object = None, ref: object = None) -> int:
+        """Adds a frame (``ref``: where a store by reference reads it again); returns its
+        id, the existing one for a key seen before."""
         key = state if key is None else key
         frame = self.index.get(key)
         if frame is None:
             frame = len(self.frames)
             self.index[key] = frame
-            self.frames.append(rgb, key)
+            self.frames.append(rgb, key, ref=ref)
             self.states.append(state)
             self.predictions.append(prediction)
         else:  # the same view again (its frame is kept): its newest prediction

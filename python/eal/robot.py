@@ -25,7 +25,8 @@ from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
 from eal.envs.replay import ReplayDataset, ReplayEnv, load_replay
 from eal.errors import InputError
-from eal.loop import ActiveLearningRounds
+from eal.frames import FrameStore
+from eal.loop import ActiveLearningRounds, CollectionBuffer
 from eal.overlap import homography_regions
 from eal.scoring import ScoringContext
 from eal.store import write_json
@@ -53,6 +54,8 @@ class ReplayLoop(ActiveLearningRounds):
         super().__init__(config, detector, eval_frames, eval_truths, out, oracle=oracle,
                          progress=progress)
         self.dataset = dataset
+        # The recorded frames are read from the dataset when needed, never copied.
+        self.buffer = CollectionBuffer(frames=FrameStore(reader=dataset.read_frame))
         self.env = ReplayEnv(dataset)
         self.lattice = dataset.lattice
         self.agent_rng = np.random.default_rng([config.seed, 0xA6E])
@@ -109,7 +112,7 @@ class ReplayLoop(ActiveLearningRounds):
             if k:
                 obs = self.env.step().observation
             pred = self.detector.predict([obs.rgb])[0] if predict else Detections.empty()
-            self.buffer.add(obs.rgb, obs.state, pred, key=(t, k))
+            self.buffer.add(obs.rgb, obs.state, pred, key=(t, k), ref=trajectory.frames[k])
             self.frame_refs.append((t, k))
         self.chosen.append(t)
         if overlaps:
