@@ -167,7 +167,27 @@ CLI = [
     (["diagnose", "/no/folder"], "/no/folder"),
     (["diagnose", ".", "--confidences", "2"], "2.0"),
     (["pretrain", "--image-size", "100"], "100"),
+    (["record", "--house", "-1", "--out", "never"], "house must be an int >= 0, got -1"),
 ]
+
+
+def test_hostile_files_are_input_errors(tmp_path, capsys):
+    from eal.cli import main
+
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    assert main(["run", "--config", str(deep), "--out", str(tmp_path / "r")]) == 2
+    assert "nested too deeply" in capsys.readouterr().err
+    axes = tmp_path / "axes.toml"
+    axes.write_text('seeds = ["x"]\n')
+    assert main(["sweep", "--config", str(axes), "--out", str(tmp_path / "s")]) == 2
+    assert "seeds must be ints >= 0, got 'x'" in capsys.readouterr().err
+    junk = tmp_path / "junk" / "run1"
+    junk.mkdir(parents=True)
+    (junk / "config.json").write_text('{"rounds": 2}')
+    (junk / "metrics.json").write_text('{"rounds": [{}, {}, {}]}')
+    assert main(["report", str(tmp_path / "junk")]) == 2
+    assert "is not an eal run" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("argv", "value"), CLI, ids=[" ".join(a) for a, _ in CLI])

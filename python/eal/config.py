@@ -212,6 +212,8 @@ def read_settings(path: str | Path) -> dict[str, Any]:
             data = json.loads(text)
     except (ValueError, ImportError) as err:
         raise InputError(f"config: cannot parse {str(path)!r}: {err}") from err
+    except RecursionError as err:
+        raise InputError(f"config: {str(path)!r} is nested too deeply to be settings") from err
     if not isinstance(data, dict):
         raise InputError(f"config: {str(path)!r} must hold a table of settings")
     return data

@@ -678,7 +678,9 @@ def record_house_dataset(out: str | Path, *, house: int = 1000, trajectories: in
     if (out / "dataset.json").exists():
         raise InputError(f"record: {str(out)!r} already holds a dataset")
     for name, value, low in (("trajectories", trajectories, 1), ("steps", steps, 2),
-                             ("heldout", heldout, 1), ("pretrain", pretrain, 0)):
+                             ("heldout", heldout, 1), ("pretrain", pretrain, 0),
+                             ("house", house, 0), ("seed", seed, 0),
+                             ("image_size", image_size, 32)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise InputError(f"record: {name} must be an int >= {low}, got {value!r}")
     names = suite_class_names()

@@ -55,13 +55,17 @@ def find_runs(root: Path) -> list[RunRecord]:
         except json.JSONDecodeError as err:
             raise InputError(f"report: {str(metrics_path.parent)!r} has a broken file: {err}") \
                 from err
-        if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
-            continue  # unfinished: left out
-        # A replay run's "agent" is the trajectory choice, whatever the config's agent says.
-        agent = "replay" if config.get("env") == "replay" else config["agent"]
-        runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
-                              config["detector"]["model"], int(config["house"]),
-                              int(config["seed"]), metrics["rounds"]))
+        try:
+            if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
+                continue  # unfinished: left out
+            # A replay run's "agent" is the trajectory choice, whatever the config's agent says.
+            agent = "replay" if config.get("env") == "replay" else config["agent"]
+            runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
+                                  config["detector"]["model"], int(config["house"]),
+                                  int(config["seed"]), metrics["rounds"]))
+        except (AttributeError, KeyError, TypeError, ValueError) as err:
+            raise InputError(f"report: {str(metrics_path.parent)!r} is not an eal run "
+                             f"(config.json or metrics.json lacks {err})") from err
     return runs
 
 

@@ -45,6 +45,14 @@ def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
     for name, values in axes.items():
         if not isinstance(values, list) or not values:
             raise InputError(f"sweep: {name} must be a non-empty list, got {values!r}")
+        if name in ("houses", "seeds"):
+            bad = [v for v in values if isinstance(v, bool) or not isinstance(v, int) or v < 0]
+            kind = "ints >= 0"
+        else:
+            bad = [v for v in values if not isinstance(v, str) or not v]
+            kind = "names"
+        if bad:
+            raise InputError(f"sweep: {name} must be {kind}, got {bad[0]!r}")
     base = apply_settings(load_config(preset), data, str(path))
     return SweepSpec(
         base=base,
