@@ -197,3 +197,19 @@ def test_cli_bad_input_prints_eal_error_and_exits_2(argv, value, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("eal: error:") and value in err, err
+
+
+@pytest.mark.parametrize("data", [
+    [1, 2, 3],
+    {"images": [{"id": 0}], "annotations": [{"image_id": 0, "bbox": "x", "category_id": 0}],
+     "categories": [{"id": 0, "name": "a"}]},
+    {"images": [{"id": 0}], "annotations": [{"image_id": 0}], "categories": []},
+    [{"id": 0, "annotations": [{"result": [{"type": "rectanglelabels", "value": {"x": 1}}]}]}],
+], ids=["tasks of ints", "bbox text", "no bbox", "rectangle without size"])
+def test_malformed_review_corrections_are_input_errors(tmp_path, data):
+    from eal.oracle import import_review
+
+    path = tmp_path / "corrected.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(eal.InputError, match=r"corrected\.json"):
+        import_review(path, [0], ["a", "b"], [(10, 10)])

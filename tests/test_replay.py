@@ -127,6 +127,8 @@ BROKEN = [
     ("bad format", lambda r: _edit(r, "dataset.json", lambda d: d.update(format="v0")),
      "format must be"),
     ("no dataset", lambda r: (r / "dataset.json").unlink(), "dataset.json is missing"),
+    ("unhashable heights", lambda r: _edit(r, "dataset.json", lambda d: d.setdefault(
+        "lattice", {}).update(heights=[["sit"], ["stand"]])), "heights must be distinct"),
 ]
 
 

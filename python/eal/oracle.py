@@ -214,41 +214,47 @@ def import_review(path: str | Path, frames: Sequence[int], class_names: Sequence
         boxes[frame].append([x0, y0, x1, y1])
         classes[frame].append(index[name])
 
-    if isinstance(data, dict) and "images" in data and "annotations" in data:
-        names = {c["id"]: c["name"] for c in data.get("categories", [])}
-        image_frame = {}
-        for img in data["images"]:
-            frame = int(img.get("id", -1))
-            if frame in boxes:
-                image_frame[img["id"]] = frame
-                seen.add(frame)
-        for a in data["annotations"]:
-            frame = image_frame.get(a.get("image_id"))
-            if frame is None:
-                continue
-            x, y, w, h = (float(v) for v in a["bbox"])
-            add(frame, [x, y, x + w, y + h], names.get(a.get("category_id")),
-                f"annotation {a.get('id')}")
-    elif isinstance(data, list):
-        for task in data:
-            frame = int(task.get("data", {}).get("frame", task.get("id", -1)))
-            if frame not in boxes:
-                continue
-            done = [a for a in task.get("annotations", []) if not a.get("was_cancelled")]
-            if not done:
-                continue
-            seen.add(frame)
-            for r in done[-1].get("result", []):
-                if r.get("type") != "rectanglelabels":
+    try:
+        if isinstance(data, dict) and "images" in data and "annotations" in data:
+            names = {c["id"]: c["name"] for c in data.get("categories", [])}
+            image_frame = {}
+            for img in data["images"]:
+                frame = int(img.get("id", -1))
+                if frame in boxes:
+                    image_frame[img["id"]] = frame
+                    seen.add(frame)
+            for a in data["annotations"]:
+                frame = image_frame.get(a.get("image_id"))
+                if frame is None:
                     continue
-                v = r["value"]
-                w, h = size_of[frame]
-                x0, y0 = v["x"] * w / 100, v["y"] * h / 100
-                labels = v.get("rectanglelabels") or [None]
-                add(frame, [x0, y0, x0 + v["width"] * w / 100, y0 + v["height"] * h / 100],
-                    labels[0], f"frame {frame}")
-    else:
-        raise InputError(f"review: {str(path)!r} is neither a Label Studio export nor COCO")
+                x, y, w, h = (float(v) for v in a["bbox"])
+                add(frame, [x, y, x + w, y + h], names.get(a.get("category_id")),
+                    f"annotation {a.get('id')}")
+        elif isinstance(data, list):
+            for task in data:
+                frame = int(task.get("data", {}).get("frame", task.get("id", -1)))
+                if frame not in boxes:
+                    continue
+                done = [a for a in task.get("annotations", []) if not a.get("was_cancelled")]
+                if not done:
+                    continue
+                seen.add(frame)
+                for r in done[-1].get("result", []):
+                    if r.get("type") != "rectanglelabels":
+                        continue
+                    v = r["value"]
+                    w, h = size_of[frame]
+                    x0, y0 = v["x"] * w / 100, v["y"] * h / 100
+                    labels = v.get("rectanglelabels") or [None]
+                    add(frame, [x0, y0, x0 + v["width"] * w / 100, y0 + v["height"] * h / 100],
+                        labels[0], f"frame {frame}")
+        else:
+            raise InputError(f"review: {str(path)!r} is neither a Label Studio export nor COCO")
+    except InputError:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
+        raise InputError(f"review: {str(path)!r} is malformed ({type(err).__name__}: {err}); "
+                         f"expected a Label Studio JSON export or a COCO file") from err
     missing = [f for f in boxes if f not in seen]
     if missing:
         raise InputError(f"review: {str(path)!r} has no corrections for frame(s) {missing}")

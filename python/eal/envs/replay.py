@@ -507,7 +507,8 @@ def load_replay(root: str | Path) -> ReplayDataset:
             or abs(360 / yaw_deg - round(360 / yaw_deg)) > 1e-9:
         check.fail(f"dataset.json: lattice.yaw_deg must divide 360, got {yaw_deg!r}")
         yaw_deg = 10.0
-    if not isinstance(heights, list) or not heights or len(set(heights)) != len(heights):
+    if not isinstance(heights, list) or not heights \
+            or not all(isinstance(h, str) for h in heights) or len(set(heights)) != len(heights):
         check.fail(f"dataset.json: lattice.heights must be distinct names, got {heights!r}")
         heights = ["sit", "crouch", "stand"]
     cam = meta.get("camera", {})
