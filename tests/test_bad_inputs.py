@@ -168,6 +168,7 @@ CLI = [
     (["diagnose", ".", "--confidences", "2"], "2.0"),
     (["pretrain", "--image-size", "100"], "100"),
     (["record", "--house", "-1", "--out", "never"], "house must be an int >= 0, got -1"),
+    (["run", "--model", "yolov99z.yaml", "--out", "never"], "yolov99z.yaml"),
 ]
 
 

@@ -67,6 +67,7 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
     needs an empty (or new) folder; ``overwrite`` empties a used one first.
     """
     out = Path(out)
+    config.detector.check_model()  # an unknown model is said before anything is written
     with RunFolder(out) as folder:
         if resume:
             check_same_config(out, config)

@@ -127,9 +127,11 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise InputError(f"sweep: workers must be an int >= 1, got {workers!r}")
+    runs = expand(spec)
+    for model in {cfg.detector for _, cfg in runs}:
+        model.check_model()  # every model known before the first run starts
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = expand(spec)
     todo = [(out / name, cfg) for name, cfg in runs if not is_finished(out / name, cfg)]
     progress(f"sweep: {len(runs)} runs, {len(runs) - len(todo)} already finished, "
              f"{len(todo)} to run ({executor})")
