@@ -24,6 +24,7 @@ E4 = np.zeros((0, 4))
 E0 = np.zeros(0, np.int64)
 R = [0.0, 0.0, 10.0, 10.0]
 SIM = np.eye(3, dtype=np.float32)
+F = eal.Forest.fit(X, Y, n_trees=2)
 WIDE = Z.copy()
 WIDE[0, 0, 0, 0], WIDE[2, 2, 0, 0] = -1e308, 1e308
 
@@ -56,6 +57,11 @@ NATIVE = [
     ("Forest bootstrap 1", lambda: eal.Forest.fit(X, Y, bootstrap=1), "bootstrap", "1"),
     ("Forest max_bins 1", lambda: eal.Forest.fit(X, Y, max_bins=1), "max_bins", "1"),
     ("Forest y length", lambda: eal.Forest.fit(X, Y[:3]), "y", "3"),
+    ("predict_grid shape 2**64",
+     lambda: F.predict_grid((2**64, 2), (0, 1), [np.zeros(2), np.zeros(2)]), "shape[0]",
+     "18446744073709551616"),
+    ("predict_grid axes text", lambda: F.predict_grid((2, 2), "01", [np.zeros(2)] * 2),
+     "axes", "'01'"),
     ("Forest x NaN", lambda: eal.Forest.fit(np.full((4, 2), np.nan), Y[:4]), "x", "NaN"),
     ("discrepancy min_size str",
      lambda: eal.discrepancy(E4, E0, E4, E0, R, R, min_size="x"), "min_size", "x"),

@@ -205,3 +205,27 @@ pub fn is_scalar_int(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
         .map(|d| d == 0)
         .unwrap_or(false))
 }
+
+/// A sequence of non-negative integers (a shape, a list of axes), each checked as [`count`].
+pub fn counts(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Vec<usize>> {
+    let refuse = || {
+        input_error(
+            py,
+            format!(
+                "{argument}: expected a sequence of non-negative ints, got {}",
+                obj.repr().map(|r| r.to_string()).unwrap_or_default()
+            ),
+        )
+    };
+    if obj.is_instance_of::<pyo3::types::PyString>() {
+        return Err(refuse());
+    }
+    let items = obj.try_iter().map_err(|_| refuse())?;
+    items
+        .enumerate()
+        .map(|(k, item)| {
+            let item = item.map_err(|_| refuse())?;
+            count(py, &item, &format!("{argument}[{k}]"))
+        })
+        .collect()
+}

@@ -127,17 +127,12 @@ impl Forest {
     fn predict_grid<'py>(
         &self,
         py: Python<'py>,
-        shape: Vec<i64>,
-        axes: Vec<i64>,
+        shape: &Bound<'py, PyAny>,
+        axes: &Bound<'py, PyAny>,
         values: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<MeanStdArrays<'py>> {
-        let shape: Vec<usize> = shape
-            .iter()
-            .map(|&s| {
-                usize::try_from(s)
-                    .map_err(|_| input_error(py, format!("shape: sizes must be >= 0, got {s}")))
-            })
-            .collect::<PyResult<_>>()?;
+        let shape = convert::counts(py, shape, "shape")?;
+        let axes = convert::counts(py, axes, "axes")?;
         if axes.len() != values.len() {
             return Err(input_error(
                 py,
@@ -156,9 +151,7 @@ impl Forest {
             })
             .collect::<PyResult<Vec<_>>>()?;
         let mut features = Vec::with_capacity(axes.len());
-        for (f, (&axis, view)) in axes.iter().zip(&views).enumerate() {
-            let axis = usize::try_from(axis)
-                .map_err(|_| input_error(py, format!("axes[{f}]: must be >= 0, got {axis}")))?;
+        for (&axis, view) in axes.iter().zip(&views) {
             features.push(GridFeature {
                 axis,
                 values: convert::slice(view),
