@@ -220,3 +220,74 @@ def test_malformed_review_corrections_are_input_errors(tmp_path, data):
     path.write_text(json.dumps(data))
     with pytest.raises(eal.InputError, match=r"corrected\.json"):
         import_review(path, [0], ["a", "b"], [(10, 10)])
+
+
+SCALAR_FUZZ = r'''
+import numpy as np
+from hypothesis import HealthCheck, given, settings, strategies as st
+import eal
+
+SCALARS = st.one_of(
+    st.integers(-(2**70), 2**70), st.floats(allow_nan=True, allow_infinity=True),
+    st.booleans(), st.none(), st.text(max_size=3),
+    st.integers(-(2**40), 2**40).map(np.int64), st.floats(-1e9, 1e9).map(np.float32),
+)
+LOOSE = settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+X = np.random.default_rng(0).random((12, 2))
+Y = X[:, 0].copy()
+L = eal.Lattice(np.ones((3, 3), bool), 8, 1)
+
+
+def survives(fn, *args, **kwargs):
+    try:
+        fn(*args, **kwargs)
+    except eal.EalError:
+        pass
+
+
+@LOOSE
+@given(SCALARS, SCALARS)
+def lattice(n_yaw, n_pitch):
+    survives(eal.Lattice, np.ones((3, 3), bool), n_yaw, n_pitch)
+
+
+@LOOSE
+@given(SCALARS, SCALARS, SCALARS)
+def plan(start, candidates, seed):
+    survives(eal.plan, L, np.zeros(L.shape), np.zeros((3, 3), bool), start,
+             candidates=candidates, seed=seed)
+
+
+@LOOSE
+@given(SCALARS, SCALARS, SCALARS, SCALARS, SCALARS)
+def forest(n_trees, max_bins, bootstrap, threads, max_depth):
+    survives(eal.Forest.fit, X, Y, n_trees=n_trees, max_bins=max_bins, bootstrap=bootstrap,
+             threads=threads, max_depth=max_depth)
+
+
+@LOOSE
+@given(SCALARS, SCALARS, SCALARS)
+def medoids(k, seed, max_iter):
+    survives(eal.kmedoids, np.eye(4, dtype=np.float32), k, seed=seed, max_iter=max_iter)
+
+
+@LOOSE
+@given(SCALARS, SCALARS)
+def pair(min_size, border):
+    e4, e0 = np.zeros((0, 4)), np.zeros(0, np.int64)
+    survives(eal.discrepancy, e4, e0, e4, e0, [0, 0, 9, 9], [0, 0, 9, 9], min_size=min_size,
+             border=border)
+
+
+for test in (lattice, plan, forest, medoids, pair):
+    test()
+print("survived")
+'''
+
+
+def test_scalar_fuzz_of_the_native_api_in_a_subprocess():
+    """Any scalar in any scalar argument: a result or an eal.EalError, never another
+    exception, and never an abort (the child would die of a signal) or a hang."""
+    done = subprocess.run([sys.executable, "-c", SCALAR_FUZZ], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0 and "survived" in done.stdout, done.stdout + done.stderr[-3000:]
