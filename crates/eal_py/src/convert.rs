@@ -113,20 +113,27 @@ pub fn slice<'a, T: Element>(view: &'a PyReadonlyArrayDyn<'_, T>) -> &'a [T] {
         .expect("array() returns C-contiguous arrays")
 }
 
+/// The `InputError` for an argument of the wrong kind: "`argument`: expected `what`, got
+/// `repr(obj)`".
+pub fn refused(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str, what: &str) -> PyErr {
+    input_error(
+        py,
+        format!(
+            "{argument}: expected {what}, got {}",
+            obj.repr().map(|r| r.to_string()).unwrap_or_default()
+        ),
+    )
+}
+
 /// A seed: `None` or an int in `0..2**64`.
 pub fn seed(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
     match obj {
         None => Ok(None),
         Some(o) if o.is_none() => Ok(None),
-        Some(o) => o.extract::<u64>().map(Some).map_err(|_| {
-            input_error(
-                py,
-                format!(
-                    "seed: expected None or an int in 0..2**64, got {}",
-                    o.repr().map(|r| r.to_string()).unwrap_or_default()
-                ),
-            )
-        }),
+        Some(o) => o
+            .extract::<u64>()
+            .map(Some)
+            .map_err(|_| refused(py, o, "seed", "None or an int in 0..2**64")),
     }
 }
 
@@ -138,15 +145,8 @@ pub fn count(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult
             format!("{argument}: expected an int, got a bool"),
         ));
     }
-    obj.extract::<usize>().map_err(|_| {
-        input_error(
-            py,
-            format!(
-                "{argument}: expected a non-negative int, got {}",
-                obj.repr().map(|r| r.to_string()).unwrap_or_default()
-            ),
-        )
-    })
+    obj.extract::<usize>()
+        .map_err(|_| refused(py, obj, argument, "a non-negative int"))
 }
 
 /// A bool argument: Python's `bool` or numpy's `bool_`, nothing else (`"no"`, 0 and 1 are
@@ -162,13 +162,7 @@ pub fn flag(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<
         .unwrap_or(false);
     let is_bool = obj.is_instance_of::<pyo3::types::PyBool>() || numpy_bool;
     if !is_bool {
-        return Err(input_error(
-            py,
-            format!(
-                "{argument}: expected a bool, got {}",
-                obj.repr().map(|r| r.to_string()).unwrap_or_default()
-            ),
-        ));
+        return Err(refused(py, obj, argument, "a bool"));
     }
     obj.extract::<bool>()
         .map_err(|_| input_error(py, format!("{argument}: expected a bool")))
@@ -176,15 +170,7 @@ pub fn flag(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<
 
 /// A real-number argument (a Python or numpy int or float; not a bool).
 pub fn number(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<f64> {
-    let refuse = || {
-        input_error(
-            py,
-            format!(
-                "{argument}: expected a number, got {}",
-                obj.repr().map(|r| r.to_string()).unwrap_or_default()
-            ),
-        )
-    };
+    let refuse = || refused(py, obj, argument, "a number");
     if obj.is_instance_of::<pyo3::types::PyBool>() {
         return Err(refuse());
     }
@@ -208,15 +194,7 @@ pub fn is_scalar_int(obj: &Bound<'_, PyAny>) -> PyResult<bool> {
 
 /// A sequence of non-negative integers (a shape, a list of axes), each checked as [`count`].
 pub fn counts(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Vec<usize>> {
-    let refuse = || {
-        input_error(
-            py,
-            format!(
-                "{argument}: expected a sequence of non-negative ints, got {}",
-                obj.repr().map(|r| r.to_string()).unwrap_or_default()
-            ),
-        )
-    };
+    let refuse = || refused(py, obj, argument, "a sequence of non-negative ints");
     if obj.is_instance_of::<pyo3::types::PyString>() {
         return Err(refuse());
     }

@@ -36,12 +36,11 @@ impl Lattice {
         }
         match obj.extract::<[i64; 4]>() {
             Ok(coords) => self.inner.checked_index(coords).map_err(named),
-            Err(_) => Err(input_error(
+            Err(_) => Err(convert::refused(
                 py,
-                format!(
-                    "{argument}: expected a flat index or a 4-tuple (i, j, yaw, pitch), got {}",
-                    obj.repr().map(|r| r.to_string()).unwrap_or_default()
-                ),
+                obj,
+                argument,
+                "a flat index or a 4-tuple (i, j, yaw, pitch)",
             )),
         }
     }
