@@ -513,7 +513,8 @@ class Detector:
         if nc != len(self.class_names):
             raise InputError(f"detector: {str(weights)!r} has {nc} classes, the run has "
                              f"{len(self.class_names)}")
-        self._model.model.eval()
+        # On its device once, here: predict() runs every step and must not move it again.
+        self._model.model.to(torch_device(self.config.device)).eval()
         self.weights = weights
 
     def retrain(self, data_yaml: Path, tag: str) -> Path:
@@ -617,8 +618,8 @@ class Detector:
         if self._model is None:
             raise EalError("detector: no model loaded")
         conf = self.config.conf if conf is None else conf
-        device = torch_device(self.config.device)
-        net = self._model.model.to(device)
+        net = self._model.model
+        device = next(net.parameters()).device
         net.eval()
         size = self.config.image_size
         nc = len(self.class_names)
