@@ -94,18 +94,6 @@ class FrameStore(Sequence[np.ndarray]):
             self._remember(index, rgb)
         return index
 
-    def __setitem__(self, index: int, rgb: np.ndarray) -> None:
-        """Replaces frame ``index`` (a view seen again)."""
-        index = self._check(index)
-        rgb = np.ascontiguousarray(rgb, np.uint8)
-        if self.reader is not None:
-            raise InputError("frames: a store by reference cannot replace a frame")
-        if self.folder is None:
-            self._memory[index] = rgb
-        else:
-            self._write(index, self._keys[index], rgb)
-            self._remember(index, rgb)
-
     def adopt(self, keys: Sequence[object]) -> bool:
         """Takes over the frames an interrupted attempt wrote, when the folder holds one for
         each of ``keys`` in order (frame ``k`` under key ``keys[k]``); otherwise leaves the
