@@ -42,11 +42,10 @@ def _read(path: Path) -> dict:
 
 
 def _house_lattice(house: int):
-    from eal._eal import Lattice
-    from eal.envs.house.env import HORIZONS_DEG, N_YAW
+    from eal.envs.house.env import house_lattice
     from eal.envs.house.generator import generate_house
 
-    return Lattice(generate_house(house).reachable, N_YAW, len(HORIZONS_DEG))
+    return house_lattice(generate_house(house))
 
 
 def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
@@ -87,18 +86,21 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
     n_weak = max(1, round(weak_fraction * len(present))) if len(present) else 0
     weak = set(present[np.argsort(ap0[present], kind="stable")[:n_weak]].tolist())
 
+    from eal.envs.house.generator import GRID
+
+    # The buffer's size after each round: frame ids below it were collected by then.
+    round_ends = np.array([int(x["buffer_frames"]) for x in metrics[1:]], np.int64)
     rows, annotated_cells = [], np.zeros((0, 2), np.float64)
     for m in metrics[1:]:
         r = int(m["round"])
         sel = _read(run_dir / "selections" / f"round_{r:02d}.json")
         selected = sel["selected"]
         frames = np.array([s["frame"] for s in selected], np.int64)
-        start_of = [0] + [int(x["buffer_frames"]) for x in metrics[1:]]
-        collected = np.searchsorted(np.asarray(start_of[1:]), frames, side="right") + 1
+        collected = np.searchsorted(round_ends, frames, side="right") + 1
         here = np.array([s["state"][:2] for s in selected], np.float64).reshape(-1, 2)
         if len(annotated_cells) and len(here):
             gaps = np.linalg.norm(here[:, None, :] - annotated_cells[None, :, :], axis=2)
-            distance = float(gaps.min(axis=1).mean() * 0.25)
+            distance = float(gaps.min(axis=1).mean() * GRID)
         else:
             distance = float("nan")
         classes: list[int] = []
@@ -295,8 +297,8 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     and per score and setting. Returns the Markdown file's path."""
     from eal.experiments.report import find_runs, method_name
 
-    runs = [r for r in find_runs(Path(root)) if _read(r.path / "config.json").get(
-        "env", "house") == "house"]
+    # find_runs names a replay run's agent "replay"; the rest are suite runs.
+    runs = [r for r in find_runs(Path(root)) if not r.method.endswith(" / replay")]
     if not runs:
         raise InputError(f"diagnose: no finished suite run under {str(root)!r}")
     out = Path(out) if out is not None else Path(root) / "diagnostics"

@@ -22,11 +22,19 @@ from eal.envs.protocol import GroundTruth, Observation, StepResult, random_reach
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
 
-__all__ = ["HORIZONS_DEG", "HouseEnv"]
+__all__ = ["HORIZONS_DEG", "HouseEnv", "house_lattice"]
 
 HORIZONS_DEG = (-30.0, 0.0, 30.0, 60.0)
 """Camera pitch of each lattice pitch index, degrees below the horizon (AI2-THOR's sign)."""
 N_YAW = 8
+
+
+def house_lattice(house: House) -> Lattice:
+    """The state lattice of a generated house (its reachable cells, 8 yaws, the pitches of
+    :data:`HORIZONS_DEG`), as :class:`HouseEnv` walks it; no renderer needed."""
+    return Lattice(house.reachable, N_YAW, len(HORIZONS_DEG))
+
+
 MIN_PIXELS = 24 * 24
 """At 640 x 640, objects covering fewer pixels than a 24 x 24 square are not labelled (paper
 §IV-A); other image sizes scale it with the image area."""
@@ -92,7 +100,7 @@ class HouseEnv:
         self.min_pixels = round(MIN_PIXELS * (image_size / 640) ** 2) \
             if min_pixels is None else int(min_pixels)
         self._camera = Camera(int(image_size), int(image_size), 90.0, 90.0)
-        self._lattice = Lattice(self.house.reachable, N_YAW, len(HORIZONS_DEG))
+        self._lattice = house_lattice(self.house)
         mujoco = _import_mujoco()
         self._mj = mujoco
         xml = house_xml(self.house, self._camera.width, self._camera.height, 90.0)
