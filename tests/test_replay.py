@@ -462,3 +462,9 @@ def test_frames_of_the_wrong_size_or_kind_are_said_at_load(tiny, tmp_path):
     cv2.imwrite(str(jpeg), np.zeros((48, 64, 3), np.uint8))
     assert image_size(jpeg) == (64, 48)
     assert image_size(tiny / "images/t000/0000.png") == (128, 128)
+
+
+def test_fingerprint_does_not_depend_on_how_the_root_is_written(tiny, monkeypatch):
+    base = load_replay(tiny).fingerprint()
+    monkeypatch.chdir(tiny.parent)
+    assert load_replay(Path(tiny.name)).fingerprint() == base  # a relative root

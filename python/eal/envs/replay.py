@@ -219,8 +219,10 @@ class ReplayDataset:
         import hashlib
 
         digest = hashlib.sha256((self.root / "dataset.json").read_bytes())
-        for t in self.trajectories:  # paths within the dataset: a moved copy is the same
-            digest.update("".join(_relative(self.root, p) for p in t.frames).encode())
+        # Paths within the dataset (frames are stored resolved): a moved copy is the same.
+        root = self.root.resolve()
+        for t in self.trajectories:
+            digest.update("".join(_relative(root, p) for p in t.frames).encode())
         if self.pretrain is not None:
             for path, label in zip(self.pretrain.frames, self.pretrain.labels, strict=True):
                 digest.update(Path(path).read_bytes())
