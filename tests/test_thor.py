@@ -51,13 +51,14 @@ def _houses(tmp_path: Path, n: int) -> Path:
 
 
 def test_thor_env_follows_the_lattice_and_labels_from_masks(fake_thor, tmp_path):
-    from eal.envs.thor import THOR_HORIZONS, ThorEnv
+    from eal.envs.protocol import HORIZONS_DEG
+    from eal.envs.thor import ThorEnv
 
     path = _houses(tmp_path, 2)
     names = ["Apple", "Book", "Bowl", "Mug", "Vase"]
     with ThorEnv(path, 1, class_names=names, image_size=96) as env:
         lat = env.lattice
-        assert lat.n_yaw == 8 and lat.n_pitch == len(THOR_HORIZONS) == 4
+        assert lat.n_yaw == 8 and lat.n_pitch == len(HORIZONS_DEG) == 4
         obs = env.reset(seed=3)
         assert obs.rgb.shape == (96, 96, 3) and obs.rgb.dtype == np.uint8
         assert env.reset(seed=3).state == obs.state  # seeded
@@ -71,7 +72,7 @@ def test_thor_env_follows_the_lattice_and_labels_from_masks(fake_thor, tmp_path)
             state = expected
         pose = env.pose(state)
         _i, _j, yaw, pitch = lat.state(state)
-        assert pose["rotation"]["y"] == 45.0 * yaw and pose["horizon"] == THOR_HORIZONS[pitch]
+        assert pose["rotation"]["y"] == 45.0 * yaw and pose["horizon"] == HORIZONS_DEG[pitch]
         # Labels: visible pickupable objects of the listed classes, from instance masks.
         seen = 0
         for s in lat.reachable_states()[::97]:
@@ -125,12 +126,42 @@ def test_the_suite_splits_the_file_as_the_paper(fake_thor, tmp_path):
     assert small.version != suite.version
     one = tmp_path / "one.jsonl"
     one.write_text(json.dumps({"rooms": []}) + "\n")
-    with pytest.raises(eal.InputError, match="at least 2"):
+    with pytest.raises(eal.InputError, match=r"0 usable house.*at least 2"):
         ProcthorSuite.open(one)
     broken = tmp_path / "broken.jsonl.gz"
     broken.write_bytes(b"not gzip at all")
     with pytest.raises(eal.InputError, match="not a readable house file"):
         ProcthorSuite.open(broken)
+
+
+def test_the_suite_keeps_the_papers_houses_only(fake_thor, tmp_path):
+    """At least 2 rooms and 12 to 40 object types (children included); the split counts
+    the usable houses only."""
+    from eal.envs.procthor import ProcthorSuite, eligible, house_object_types
+
+    path = _houses(tmp_path, 80)
+    lines = gzip.open(path, "rt").read().splitlines()
+    house = json.loads(lines[0])
+    assert len(house_object_types(house)) == 13 and eligible(house)
+    one_room = {**house, "rooms": house["rooms"][:1]}
+    table = house["objects"][-1]
+    few = {**house, "objects": [*house["objects"][:-1],
+                                {**table, "children": table["children"][:5]}]}
+    many = {**house, "objects": [*house["objects"],
+                                 *({"id": f"Thing{k}|0|0"} for k in range(28))]}
+    assert len(house_object_types(few)) == 11 and len(house_object_types(many)) == 41
+    assert not any(eligible(h) for h in (one_room, few, many))
+    assert eligible({**many, "objects": many["objects"][:-1]})  # 40: the bound is included
+    # Unusable houses at both ends of the file are skipped: line 0 and the last two.
+    for k, bad in ((0, one_room), (78, few), (79, many)):
+        lines[k] = json.dumps(bad)
+    edited = tmp_path / "edited.jsonl.gz"
+    with gzip.open(edited, "wt") as fh:
+        fh.write("\n".join(lines) + "\n")
+    suite = ProcthorSuite.open(edited)
+    assert suite.n_houses == 80 and suite.n_eligible == 77
+    assert suite.pretraining == tuple(range(1, 65)) and suite.adaptation == tuple(range(68, 78))
+    assert suite.houses([68])[68] == json.loads(lines[68])
 
 
 def test_the_adaptation_houses_come_from_the_scan(fake_thor, tmp_path, monkeypatch):
@@ -223,7 +254,7 @@ def test_eal_run_env_thor_end_to_end_and_resume(tmp_path):
     assert [m["round"] for m in metrics] == [0, 1, 2]
     assert metrics[2]["annotated_frames"] == 6
     config = json.loads((out / "config.json").read_text())
-    assert config["env"] == "thor" and config["suite"] == "procthor-suite-v1"
+    assert config["env"] == "thor" and config["suite"] == "procthor-suite-v2"
     assert config["house"] == 0  # the thor preset's first adaptation house
     assert config["initial_detector"]["source"] == "pretrained"
     assert (out / "plots" / "house_map.png").exists()

@@ -1,5 +1,9 @@
 """Tiny ProcTHOR-like house files for the fake ``ai2thor`` (the JSON fields it reads:
-``rooms[].floorPolygon``, ``objects[].id/position``, ``metadata.agent.position``)."""
+``rooms[].floorPolygon``, ``objects[].id/position``, ``metadata.agent.position``).
+
+Each house passes the suite's filter as a ProcTHOR house would: two rooms (the floor split in
+two, with the same reachable cells as one room) and 13 object types, seven of them
+``children`` of the table (the fake controller neither draws nor walks around children)."""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 TYPES = ("Apple", "Book", "Bowl", "Mug", "Vase")
+ON_THE_TABLE = ("Plate", "Pan", "Laptop", "Pillow", "CellPhone", "Box", "Candle")
 
 
 def make_house(seed: int, width: float = 3.0, depth: float = 3.5) -> dict:
@@ -22,10 +27,24 @@ def make_house(seed: int, width: float = 3.0, depth: float = 3.5) -> dict:
                                      "y": float(rng.uniform(0.3, 1.1)),
                                      "z": float(rng.uniform(0.4, depth - 0.4))},
                         "size": 0.35 if kind != "Table" else 0.3})
-    floor = [{"x": 0.0, "y": 0.0, "z": 0.0}, {"x": width, "y": 0.0, "z": 0.0},
-             {"x": width, "y": 0.0, "z": depth}, {"x": 0.0, "y": 0.0, "z": depth}]
-    return {"id": f"fake-{seed}", "rooms": [{"id": "room|0", "floorPolygon": floor}],
-            "objects": objects, "metadata": {"agent": {"position": {"x": 0.25, "z": 0.25}}}}
+    objects[-1]["children"] = [{"id": f"{kind}|{seed}|on-table-{k}"}
+                               for k, kind in enumerate(ON_THE_TABLE)]
+    return {"id": f"fake-{seed}", "rooms": rooms(width, depth), "objects": objects,
+            "metadata": {"agent": {"position": {"x": 0.25, "z": 0.25}}}}
+
+
+def _rectangle(x0: float, x1: float, depth: float) -> list[dict]:
+    return [{"x": x0, "y": 0.0, "z": 0.0}, {"x": x1, "y": 0.0, "z": 0.0},
+            {"x": x1, "y": 0.0, "z": depth}, {"x": x0, "y": 0.0, "z": depth}]
+
+
+def rooms(width: float, depth: float, grid: float = 0.25) -> list[dict]:
+    """Two rooms side by side. The fake's reachable points of a room lie strictly inside its
+    bounding box, so the first room reaches one grid step past the split: the union of the
+    two is the one room's set of points, with no gap between them."""
+    split = round(width / 2 / grid) * grid
+    return [{"id": "room|0", "floorPolygon": _rectangle(0.0, split + grid, depth)},
+            {"id": "room|1", "floorPolygon": _rectangle(split, width, depth)}]
 
 
 def write_houses(path: Path, n: int, seed: int = 0) -> Path:

@@ -1,12 +1,18 @@
 """The ProcTHOR suite: the paper's houses in AI2-THOR, read from a local ProcTHOR file.
 
-As in the paper (§IV-A): the file's first 64 houses pretrain the initial detector and its
+As in the paper (§IV-A): only houses with at least 2 rooms and between 12 and 40 object types
+are used (:func:`eligible`); the file's first 64 of those pretrain the initial detector and its
 last 10 are the adaptation houses (``house`` = 0 to 9 picks one); the labelled classes are the
 pickupable object types present in at least 20 of those houses; every adaptation house has a
 static held-out set drawn with :data:`eal.envs.suite.EVAL_SEED` (frames where a queried class
-is visible, every class queried). A file with fewer than 74 houses is split the same way,
-smaller: its last ``min(10, N - 1)`` houses adapt, the first of the others pretrain, and a class
+is visible, every class queried). A file with fewer than 74 such houses is split the same way,
+smaller: its last ``min(10, N - 1)`` adapt, the first of the others pretrain, and a class
 must appear in ``min(20, houses in the suite)`` houses.
+
+The paper counts "object classes represented" in a house without saying which; eal counts
+every object type the house JSON places (furniture included, the objects on receptacles too),
+which the JSON alone tells: the labelled classes are only known once AI2-THOR has loaded the
+houses, and with them the upper bound of 40 would rarely bind.
 
 AI2-THOR is started through ``ai2thor.controller.Controller``; ``EAL_THOR_PLATFORM`` (e.g.
 ``CloudRendering``, for a machine without a display) and ``EAL_THOR_EXECUTABLE`` (a local
@@ -38,16 +44,46 @@ from eal.envs.thor import (
 from eal.errors import EalError, InputError
 from eal.store import read_json, write_json
 
-__all__ = ["ADAPTATION", "MIN_HOUSES_PER_CLASS", "PRETRAINING", "THOR_SUITE_VERSION",
-           "ProcthorSuite", "controller_options"]
+__all__ = ["ADAPTATION", "MIN_HOUSES_PER_CLASS", "MIN_ROOMS", "OBJECT_TYPES", "PRETRAINING",
+           "THOR_SUITE_VERSION", "ProcthorSuite", "controller_options", "eligible",
+           "house_object_types"]
 
-THOR_SUITE_VERSION = "procthor-suite-v1"
+THOR_SUITE_VERSION = "procthor-suite-v2"
 PRETRAINING = 64
 """Houses at the start of the file that pretrain the initial detector (paper: 64)."""
 ADAPTATION = 10
 """Houses at the end of the file where runs adapt (paper: 10)."""
 MIN_HOUSES_PER_CLASS = 20
 """A class is labelled when present in at least this many of the suite's houses (paper: 20)."""
+MIN_ROOMS = 2
+"""A suite house has at least this many rooms (paper: 2)."""
+OBJECT_TYPES = (12, 40)
+"""A suite house places between this many object types, both included (paper: 12 and 40)."""
+
+
+def house_object_types(house: dict[str, Any]) -> set[str]:
+    """The object types a ProcTHOR house JSON places: the part of each object's ``id`` before
+    its first ``|`` (``"Mug|2|3"`` is a Mug), over ``objects`` and, recursively, their
+    ``children`` (what stands on a receptacle)."""
+    types: set[str] = set()
+    todo = list(house.get("objects") or [])
+    while todo:
+        obj = todo.pop()
+        if not isinstance(obj, dict):
+            continue
+        name = str(obj.get("objectType") or str(obj.get("id", "")).split("|")[0])
+        if name:
+            types.add(name)
+        todo += list(obj.get("children") or [])
+    return types
+
+
+def eligible(house: dict[str, Any]) -> bool:
+    """Whether a house may be in the suite: at least :data:`MIN_ROOMS` rooms and between the
+    bounds of :data:`OBJECT_TYPES` object types (:func:`house_object_types`)."""
+    low, high = OBJECT_TYPES
+    return (len(house.get("rooms") or []) >= MIN_ROOMS
+            and low <= len(house_object_types(house)) <= high)
 
 
 def controller_options() -> dict[str, Any]:
@@ -77,12 +113,15 @@ def _line_hash(line: str) -> str:
 
 
 @cache
-def _scan(path: str, size: int, mtime_ns: int) -> tuple[int, dict[int, str], dict[int, str]]:
-    """The file's number of houses, the layout fingerprint of its first PRETRAINING and last
-    ADAPTATION houses, and the text of those last ones, in one pass (keyed by the file's size
-    and time: an edit rescans). The adaptation houses sit at the end of the file: keeping them
-    spares a whole pass over it each time one is opened."""
+def _scan(path: str, size: int, mtime_ns: int
+          ) -> tuple[int, tuple[int, ...], dict[int, str], dict[int, str]]:
+    """In one pass (keyed by the file's size and time: an edit rescans): the file's number of
+    houses, the lines of its :func:`eligible` houses, the layout fingerprint of the first
+    PRETRAINING and last ADAPTATION of those, and the text of the last ones. Every line is
+    parsed to judge it; the adaptation houses sit at the end of the file, and keeping their
+    text spares a second pass each time one is opened."""
     fingerprints: dict[int, str] = {}
+    chosen: list[int] = []
     last: collections.deque[tuple[int, str]] = collections.deque(maxlen=ADAPTATION)
     n = 0
     opener = gzip.open if path.endswith(".gz") else open
@@ -91,13 +130,16 @@ def _scan(path: str, size: int, mtime_ns: int) -> tuple[int, dict[int, str], dic
             for n, line in enumerate(fh, 1):
                 if not line.strip():
                     raise InputError(f"thor: line {n - 1} of {path!r} is empty")
-                if n - 1 < PRETRAINING:
+                if not eligible(parse_house(line, n - 1, path)):
+                    continue
+                chosen.append(n - 1)
+                if len(chosen) <= PRETRAINING:
                     fingerprints[n - 1] = _line_hash(line)
                 last.append((n - 1, line))
     except (OSError, EOFError, UnicodeDecodeError) as err:
         raise InputError(f"thor: {path!r} is not a readable house file: {err}") from err
     fingerprints.update((k, _line_hash(line)) for k, line in last)
-    return n, fingerprints, dict(last)
+    return n, tuple(chosen), fingerprints, dict(last)
 
 
 @dataclass(frozen=True)
@@ -107,6 +149,7 @@ class ProcthorSuite:
     Attributes:
         path: the ``.jsonl.gz`` (or ``.jsonl``) file, one house JSON per line.
         n_houses: lines in the file.
+        n_eligible: lines holding a house the suite may use (:func:`eligible`).
         pretraining: line indices of the pretraining houses.
         adaptation: line indices of the adaptation houses (``house`` k is ``adaptation[k]``).
         fingerprints: line index -> a hash of the house's JSON (its layout).
@@ -116,6 +159,7 @@ class ProcthorSuite:
 
     path: Path
     n_houses: int
+    n_eligible: int
     pretraining: tuple[int, ...]
     adaptation: tuple[int, ...]
     fingerprints: dict[int, str]
@@ -129,20 +173,23 @@ class ProcthorSuite:
             raise InputError(f"thor: house file {str(path)!r} does not exist (a local "
                              f"ProcTHOR .jsonl.gz; docs/thor.md)")
         stat = path.stat()
-        n, fingerprints, tail = _scan(str(path.resolve()), stat.st_size, stat.st_mtime_ns)
-        if n < 2:
-            raise InputError(f"thor: {str(path)!r} holds {n} house(s); the suite needs at "
-                             f"least 2 (one to pretrain, one to adapt)")
-        n_adapt = min(ADAPTATION, n - 1)
-        n_pre = min(PRETRAINING, n - n_adapt)
-        return cls(path, n, tuple(range(n_pre)), tuple(range(n - n_adapt, n)), fingerprints,
-                   tail)
+        n, chosen, fingerprints, tail = _scan(str(path.resolve()), stat.st_size,
+                                              stat.st_mtime_ns)
+        if len(chosen) < 2:
+            low, high = OBJECT_TYPES
+            raise InputError(f"thor: {str(path)!r} holds {len(chosen)} usable house(s) of {n}; "
+                             f"the suite needs at least 2 (one to pretrain, one to adapt) with "
+                             f">= {MIN_ROOMS} rooms and {low}-{high} object types each")
+        n_adapt = min(ADAPTATION, len(chosen) - 1)
+        n_pre = min(PRETRAINING, len(chosen) - n_adapt)
+        return cls(path, n, len(chosen), chosen[:n_pre], chosen[-n_adapt:], fingerprints, tail)
 
     @property
     def version(self) -> str:
         """The suite's identity: version, file layout fingerprints (a changed file is another
         suite, never a stale cache)."""
-        layout = ",".join(self.fingerprints[k] for k in self.pretraining + self.adaptation)
+        layout = ",".join(f"{k}:{self.fingerprints[k]}"
+                          for k in self.pretraining + self.adaptation)
         digest = hashlib.sha256(layout.encode()).hexdigest()[:12]
         return f"{THOR_SUITE_VERSION}:{self.n_houses}:{digest}"
 
@@ -152,8 +199,8 @@ class ProcthorSuite:
                 or not 0 <= house < len(self.adaptation):
             raise InputError(f"thor: house must be an adaptation house, 0 to "
                              f"{len(self.adaptation) - 1} ({str(self.path)!r} has "
-                             f"{self.n_houses} houses; the last {len(self.adaptation)} adapt), "
-                             f"got {house!r}")
+                             f"{self.n_houses} houses, {self.n_eligible} usable; the last "
+                             f"{len(self.adaptation)} usable ones adapt), got {house!r}")
         return self.adaptation[house]
 
     def houses(self, lines: Sequence[int]) -> dict[int, dict[str, Any]]:

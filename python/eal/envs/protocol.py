@@ -15,8 +15,15 @@ import numpy as np
 from eal._eal import Lattice
 from eal.overlap import Camera
 
-__all__ = ["MIN_LABEL_PIXELS", "Environment", "GroundTruth", "Observation", "StepResult",
-           "as_rgb", "min_label_pixels", "random_reachable_state"]
+__all__ = ["HORIZONS_DEG", "MIN_LABEL_PIXELS", "N_YAW", "Environment", "GroundTruth",
+           "Observation", "StepResult", "as_rgb", "min_label_pixels", "random_reachable_state"]
+
+N_YAW = 8
+"""Yaw headings of the state lattice every simulator walks: 45 degrees apart (paper §III)."""
+
+HORIZONS_DEG = (-30.0, 0.0, 30.0, 60.0)
+"""Camera pitch of each lattice pitch index, degrees below the horizon (AI2-THOR's sign): the
+paper's 30-degree pitch steps, the same in every simulator backend."""
 
 MIN_LABEL_PIXELS = 24 * 24
 """At 640 x 640, objects covering fewer pixels than a 24 x 24 square are not labelled (paper

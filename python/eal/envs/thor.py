@@ -29,7 +29,9 @@ import numpy as np
 
 from eal._eal import Lattice
 from eal.envs.protocol import (
+    HORIZONS_DEG,
     MIN_LABEL_PIXELS,
+    N_YAW,
     GroundTruth,
     Observation,
     StepResult,
@@ -39,11 +41,10 @@ from eal.envs.protocol import (
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
 
-__all__ = ["THOR_HORIZONS", "ThorEnv", "controller_class", "event_ground_truth",
+__all__ = ["ThorEnv", "controller_class", "event_ground_truth",
            "load_house", "load_houses", "parse_house", "pickupable_types", "reachable_grid",
            "start_controller"]
 
-THOR_HORIZONS = (-30.0, 0.0, 30.0, 60.0)
 GRID = 0.25
 
 
@@ -197,8 +198,9 @@ class ThorEnv:
         self.min_pixels = min_label_pixels(int(image_size)) if min_pixels is None \
             else int(min_pixels)
         self._controller = start_controller(
-            Controller, scene=house, gridSize=GRID, rotateStepDegrees=45, width=image_size,
-            height=image_size, fieldOfView=90, renderInstanceSegmentation=True, snapToGrid=True,
+            Controller, scene=house, gridSize=GRID, rotateStepDegrees=360 // N_YAW,
+            width=image_size, height=image_size, fieldOfView=90, renderInstanceSegmentation=True,
+            snapToGrid=True,
             **dict(controller_kwargs or {}))
         try:
             event = self._controller.step(action="GetReachablePositions")
@@ -206,7 +208,7 @@ class ThorEnv:
         except Exception:
             self._controller.stop()
             raise
-        self._lattice = Lattice(mask, 8, len(THOR_HORIZONS))
+        self._lattice = Lattice(mask, N_YAW, len(HORIZONS_DEG))
         self._y = float(event.metadata["agent"]["position"]["y"])
         self._state = int(self._lattice.reachable_states()[0])
         self._event = event
@@ -240,8 +242,8 @@ class ThorEnv:
         i, j, yaw, pitch = self._lattice.state(state)
         return {"position": {"x": self._origin[0] + j * GRID, "y": self._y,
                              "z": self._origin[1] + i * GRID},
-                "rotation": {"x": 0.0, "y": 45.0 * yaw, "z": 0.0},
-                "horizon": THOR_HORIZONS[pitch], "standing": True}
+                "rotation": {"x": 0.0, "y": 360.0 * yaw / N_YAW, "z": 0.0},
+                "horizon": HORIZONS_DEG[pitch], "standing": True}
 
     def teleport(self, state: int | tuple[int, int, int, int]) -> Observation:
         index = self._lattice.index(state)

@@ -19,6 +19,8 @@ from eal._eal import Lattice
 from eal.envs.house.generator import CLASS_NAMES, GRID, House, generate_house
 from eal.envs.house.mjcf import house_xml
 from eal.envs.protocol import (
+    HORIZONS_DEG,
+    N_YAW,
     GroundTruth,
     Observation,
     StepResult,
@@ -30,9 +32,6 @@ from eal.overlap import Camera
 
 __all__ = ["HORIZONS_DEG", "HouseEnv", "house_lattice"]
 
-HORIZONS_DEG = (-30.0, 0.0, 30.0, 60.0)
-"""Camera pitch of each lattice pitch index, degrees below the horizon (AI2-THOR's sign)."""
-N_YAW = 8
 
 
 def house_lattice(house: House) -> Lattice:
