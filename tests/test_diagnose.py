@@ -32,8 +32,9 @@ def run_folder(tmp_path):
     _write(out / "config.json", {"env": "house", "house": 1000, "rounds": 2})
     _write(out / "trajectory.json", {"states": trajectory})
     _write(out / "metrics.json", {"rounds": [
-        {"round": 0, "ap50": [0.9, 0.5, 0.1]},
-        {"round": 1, "steps": 4, "buffer_frames": 4, "score_nonzero_fraction": 0.5},
+        {"round": 0, "ap50": [0.9, 0.5, 0.1, None]},
+        {"round": 1, "steps": 4, "buffer_frames": 4, "score_nonzero_fraction": 0.5,
+         "ap50": [0.8, 0.2, 0.5, None]},
         {"round": 2, "steps": 8, "buffer_frames": 7, "score_nonzero_fraction": 0.25},
     ]})
     # Round 1 takes frames 1 (cell (0, 1)) and 3 (cell (1, 2)); round 2 takes frame 2 (cell
@@ -65,12 +66,20 @@ def test_selection_diagnostics_by_hand(run_folder):
     assert one["weak_class_share"] == 0.5  # classes 2 and 0; class 2 is the weak third
     assert np.isnan(one["distance_to_annotated_m"])
     assert one["coverage"] == 4 / 16  # cells (0,0), (0,1), (0,2), (1,2)
+    # Round 1 annotated classes 2 and 0 (class 3 is not in the held-out set): class 0 went
+    # 0.9 -> 0.8 and class 2 0.1 -> 0.5, class 1, never shown, 0.5 -> 0.2.
+    assert one["unannotated_classes"] == 1
+    assert one["ap50_change_annotated"] == pytest.approx((-0.1 + 0.4) / 2)
+    assert one["ap50_change_unannotated"] == pytest.approx(-0.3)
     # Round 2: frame 2 is one cell from frame 1 (0.25 m); frame 6, cell (3, 3), is nearest
     # to (1, 2): sqrt(5) cells.
     assert two["from_this_round"] == 0.5 and two["age_rounds"] == 0.5
     assert two["distance_to_annotated_m"] == pytest.approx((0.25 + 0.25 * np.sqrt(5)) / 2)
     assert two["weak_class_share"] == pytest.approx(2 / 4)
     assert two["coverage"] == 7 / 16
+    assert two["unannotated_classes"] == 0  # frame 2 showed class 1
+    assert np.isnan(two["ap50_change_annotated"])  # round 2 has no AP50 recorded
+    assert np.isnan(two["ap50_change_unannotated"])  # and no class is left unshown
 
 
 def test_selection_diagnostics_refuses_what_it_cannot_read(tmp_path, run_folder):

@@ -7,7 +7,7 @@ greedy matching by descending confidence per class.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +18,7 @@ from eal.errors import InputError
 
 __all__ = [
     "DetectionMetrics",
+    "annotated_split",
     "average_precision",
     "class_entropy",
     "evaluate",
@@ -150,3 +151,14 @@ def class_entropy(classes: np.ndarray) -> float:
     p = np.bincount(classes - classes.min()).astype(float)
     p = p[p > 0] / len(classes)
     return float(-(p * np.log2(p)).sum())
+
+
+def annotated_split(ap50: np.ndarray, annotated: Iterable[int]) -> tuple[list[int], list[int]]:
+    """The held-out set's classes (those with a finite AP50 in the float ``(C,)`` vector
+    ``ap50``; NaN marks a class absent from the set) split into those some annotation shows
+    (ids in ``annotated``) and the others, each ascending. Retrained from its initial weights,
+    a detector gains on the first group and forgets the second."""
+    ap50 = np.asarray(ap50, np.float64).reshape(-1)
+    shown = {int(c) for c in annotated}
+    present = np.flatnonzero(np.isfinite(ap50)).tolist()
+    return [c for c in present if c in shown], [c for c in present if c not in shown]

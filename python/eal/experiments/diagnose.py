@@ -27,7 +27,7 @@ import numpy as np
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.evaluation import f1_score, match
+from eal.evaluation import annotated_split, f1_score, match
 from eal.selection import stage_one
 from eal.store import atomic_write_bytes, write_csv
 
@@ -70,7 +70,14 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
         classes; NaN without objects); ``distance_to_annotated_m`` (mean over selected
         frames of the distance, in metres on the 25 cm grid, to the nearest cell annotated
         in an earlier round; NaN in round 1); ``coverage`` (fraction of the house's
-        reachable cells the trajectory has stood on by the end of the round).
+        reachable cells the trajectory has stood on by the end of the round);
+        ``unannotated_classes`` (classes of the held-out set, those with a round-0 AP50, of
+        which no annotation up to this round holds an object); ``ap50_change_annotated`` and
+        ``ap50_change_unannotated`` (the mean change of AP50 from round 0 to this round's
+        retrained detector over the held-out classes the annotations so far hold, and over
+        the others; NaN when a group is empty or the round has no AP50): retrained from its
+        initial weights, a detector gains on what it is shown and forgets the rest, and the
+        two say how much of each a selection made.
     """
     run_dir = Path(run_dir)
     config = _read(run_dir / "config.json")
@@ -92,6 +99,7 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
     # The buffer's size after each round: frame ids below it were collected by then.
     round_ends = np.array([int(x["buffer_frames"]) for x in metrics[1:]], np.int64)
     rows, annotated_cells = [], np.zeros((0, 2), np.float64)
+    annotated_classes: set[int] = set()
     for m in metrics[1:]:
         r = int(m["round"])
         sel = _read(run_dir / "selections" / f"round_{r:02d}.json")
@@ -109,6 +117,9 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
             path = run_dir / "oracle" / f"frame_{int(f):06d}.json"
             if path.exists():
                 classes.extend(int(c) for c in _read(path)["classes"])
+        annotated_classes.update(classes)
+        shown, unshown = annotated_split(ap0, annotated_classes)
+        ap = np.asarray(m.get("ap50") or [], np.float64)
         objects = np.array([s["objects"] for s in selected], np.int64)
         pool = np.array([p["score"] for p in sel.get("pool", [])], np.float64)
         steps = int(m["steps"])
@@ -125,9 +136,21 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
                                  if classes else float("nan")),
             "distance_to_annotated_m": distance,
             "coverage": len(seen) / max(1, reachable_cells),
+            "unannotated_classes": len(unshown),
+            "ap50_change_annotated": _mean_change(ap, ap0, shown),
+            "ap50_change_unannotated": _mean_change(ap, ap0, unshown),
         })
         annotated_cells = np.concatenate([annotated_cells, here])
     return rows
+
+
+def _mean_change(ap: np.ndarray, ap0: np.ndarray, classes: list[int]) -> float:
+    """Mean of ``ap - ap0`` over ``classes`` (float64 ``(C,)`` AP50 vectors, NaN for a class
+    absent from the held-out set); NaN when ``classes`` is empty or ``ap`` lacks them."""
+    if not classes or len(ap) <= max(classes):
+        return float("nan")
+    change = ap[classes] - ap0[classes]
+    return float(change.mean()) if np.isfinite(change).all() else float("nan")
 
 
 def frame_errors(predictions: Sequence[Detections], truths: Sequence[GroundTruth],
@@ -272,7 +295,8 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
 
 _SELECTION_COLUMNS = ("score_nonzero_fraction", "pool_zero_fraction", "from_this_round",
                       "age_rounds", "empty_fraction", "objects_mean", "weak_class_share",
-                      "distance_to_annotated_m", "coverage")
+                      "distance_to_annotated_m", "coverage", "unannotated_classes",
+                      "ap50_change_annotated", "ap50_change_unannotated")
 _STUDY_COLUMNS = ("nonzero_fraction", "spearman_errors", "pool_errors_mean", "top_errors_mean",
                   "all_errors_mean", "pool_objects_mean", "pool_empty_fraction", "pool_f1",
                   "all_f1")

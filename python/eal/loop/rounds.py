@@ -13,7 +13,7 @@ import numpy as np
 from eal.config import RunConfig
 from eal.detector import Detector, resolve_device, torch_device, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
-from eal.evaluation import class_entropy, f1_score
+from eal.evaluation import annotated_split, class_entropy, f1_score
 from eal.features import make_encoder
 from eal.loop.buffer import CollectionBuffer
 from eal.loop.checkpoints import Checkpoints
@@ -22,6 +22,18 @@ from eal.selection import FrameObjects, select
 from eal.store import write_csv, write_json
 
 __all__ = ["ActiveLearningRounds"]
+
+
+def _class_groups(ap50: np.ndarray, annotated: np.ndarray) -> dict[str, float | int]:
+    """The round's mAP50 over the held-out classes the annotations so far show and over the
+    others (NaN for an empty group), and how many the annotations miss: a detector retrained
+    from its initial weights forgets what it is not shown (docs/results-cpu.md)."""
+    shown, unshown = annotated_split(ap50, annotated.tolist())
+    ap50 = np.asarray(ap50, np.float64)
+    return {"unannotated_classes": len(unshown),
+            "map50_annotated_classes": float(ap50[shown].mean()) if shown else float("nan"),
+            "map50_unannotated_classes": (float(ap50[unshown].mean()) if unshown
+                                          else float("nan"))}
 
 
 class ActiveLearningRounds(Checkpoints):
@@ -219,8 +231,13 @@ class ActiveLearningRounds(Checkpoints):
                          float(np.mean(scores > 0)) if len(scores) else float("nan"))
             self._save_weights(r)
             self._checkpoint(r)
-            self.progress(f"round {r}: mAP50 {map50:.4f}, {len(chosen)} frames annotated, "
-                          f"F1 on them {f1:.3f}")
+            groups = self.metrics[-1]
+            forgotten = (f"; the {groups['unannotated_classes']} held-out classes no "
+                         f"annotation shows: {groups['map50_unannotated_classes']:.3f}"
+                         if groups["unannotated_classes"] else "")
+            self.progress(f"round {r}: mAP50 {map50:.4f} (annotated classes "
+                          f"{groups['map50_annotated_classes']:.3f}{forgotten}), "
+                          f"{len(chosen)} frames annotated, F1 on them {f1:.3f}")
         return self.metrics
 
     # ------------------------------------------------------------------ records
@@ -238,6 +255,7 @@ class ActiveLearningRounds(Checkpoints):
             "object_annotations_total": len(all_classes),
             "class_entropy_bits": class_entropy(all_classes), "f1_annot": f1,
             "score_nonzero_fraction": nonzero,
+            **_class_groups(ap50, all_classes),
             **{f"time_{k}_s": v for k, v in times.items()},
         }
         self.metrics.append({**row, "ap50": ap50.tolist()})
