@@ -138,7 +138,7 @@ aborts the process minutes later."""
 QUICK_DETECTOR = DetectorConfig(
     model="yolov5nu.yaml", image_size=320, pretrain_houses=64, pretrain_frames=30,
     pretrain_min_objects=1, pretrain_epochs=24, pretrain_lr=0.01, pretrain_nominal_batch=16,
-    retrain_epochs=30, retrain_lr=0.01, retrain_warmup_epochs=0.0, retrain_nominal_batch=16,
+    retrain_epochs=20, retrain_lr=0.01, retrain_warmup_epochs=0.0, retrain_nominal_batch=16,
     retrain_freeze=10, batch=16)
 """The quick preset's detector: the recipe of the weights shipped with the package
 (``eal/weights/``), so that a fresh install needs no pretraining (docs/benchmarks.md)."""
@@ -150,6 +150,8 @@ PRESETS: dict[str, RunConfig] = {
     # 40 annotations a round (the paper: 20 over 10 rounds): retrained from the initial
     # weights, this detector needs about 100 annotated frames before it gains on its house
     # (60: -0.18 mAP50, 120: +0.10; docs/benchmarks.md), and 3 rounds keep a run in minutes.
+    # The retrain is 20 epochs, the setting of the CPU sweeps (docs/results-cpu.md): 120
+    # random frames gave 0.693 against 0.711 at 30 epochs, in two thirds of the time.
     "quick": RunConfig(rounds=3, steps=200, annotations=40, eval_frames=200, house=1000,
                        detector=QUICK_DETECTOR),
     # The paper's real-robot budget (R = 5 rounds of 10 recorded trajectories, A = 20, 640 px,
