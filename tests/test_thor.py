@@ -180,6 +180,27 @@ def test_the_adaptation_houses_come_from_the_scan(fake_thor, tmp_path, monkeypat
     assert houses == {k: json.loads(expected[k]) for k in [0, 63, *suite.adaptation]}
 
 
+def test_the_scan_is_kept_on_disk_per_file_version(fake_thor, tmp_path, monkeypatch):
+    """Every line is parsed once per version of the file, not once per process: a sweep's
+    runs each open the suite in a new process."""
+    import eal.envs.procthor as procthor
+
+    path = _houses(tmp_path, 12)
+    first = procthor.ProcthorSuite.open(path)
+    procthor._scan.cache_clear()  # as a new process would start
+
+    def no_parse(path):
+        raise AssertionError("the file was scanned again")
+
+    monkeypatch.setattr(procthor, "_read_scan", no_parse)
+    again = procthor.ProcthorSuite.open(path)
+    assert again == first and again.version == first.version
+    stat = path.stat()
+    os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))  # an edited file
+    with pytest.raises(AssertionError, match="scanned again"):
+        procthor.ProcthorSuite.open(path)
+
+
 def test_classes_are_pickupable_types_in_enough_houses(fake_thor, tmp_path):
     from eal.envs.procthor import ProcthorSuite
 

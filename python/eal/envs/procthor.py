@@ -112,14 +112,42 @@ def _line_hash(line: str) -> str:
     return hashlib.sha256(line.strip().encode()).hexdigest()[:16]
 
 
+Scan = tuple[int, tuple[int, ...], dict[int, str], dict[int, str]]
+
+
 @cache
-def _scan(path: str, size: int, mtime_ns: int
-          ) -> tuple[int, tuple[int, ...], dict[int, str], dict[int, str]]:
-    """In one pass (keyed by the file's size and time: an edit rescans): the file's number of
-    houses, the lines of its :func:`eligible` houses, the layout fingerprint of the first
-    PRETRAINING and last ADAPTATION of those, and the text of the last ones. Every line is
-    parsed to judge it; the adaptation houses sit at the end of the file, and keeping their
-    text spares a second pass each time one is opened."""
+def _scan(path: str, size: int, mtime_ns: int) -> Scan:
+    """:func:`_read_scan` once per process, and once per file version on disk: the result is
+    kept under ``$EAL_CACHE/thor`` keyed by the file's path, size and time (an edit rescans),
+    because judging every house means parsing every line (ProcTHOR-10k: 10,000 houses), and
+    every run of a sweep opens the suite in a process of its own."""
+    from eal.detector import cache_dir
+
+    key = hashlib.sha256(f"{path}:{size}:{mtime_ns}:{THOR_SUITE_VERSION}".encode()).hexdigest()
+    cached = cache_dir() / "thor" / f"scan-{key[:16]}.json.gz"
+    try:
+        with gzip.open(cached, "rt") as fh:
+            data = json.load(fh)
+        return (int(data["n"]), tuple(int(k) for k in data["chosen"]),
+                {int(k): v for k, v in data["fingerprints"].items()},
+                {int(k): v for k, v in data["tail"].items()})
+    except (OSError, EOFError, ValueError, KeyError, TypeError):
+        pass  # absent or unreadable: scan the file
+    n, chosen, fingerprints, tail = _read_scan(path)
+    cached.parent.mkdir(parents=True, exist_ok=True)
+    partial = cached.with_name(cached.name + f".{os.getpid()}.tmp")
+    with gzip.open(partial, "wt") as fh:
+        json.dump({"n": n, "chosen": list(chosen), "fingerprints": fingerprints,
+                   "tail": tail}, fh)
+    os.replace(partial, cached)
+    return n, chosen, fingerprints, tail
+
+
+def _read_scan(path: str) -> Scan:
+    """In one pass: the file's number of houses, the lines of its :func:`eligible` houses,
+    the layout fingerprint of the first PRETRAINING and last ADAPTATION of those, and the
+    text of the last ones. Every line is parsed to judge it; the adaptation houses sit at the
+    end of the file, and keeping their text spares a second pass each time one is opened."""
     fingerprints: dict[int, str] = {}
     chosen: list[int] = []
     last: collections.deque[tuple[int, str]] = collections.deque(maxlen=ADAPTATION)
