@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 import string
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -468,3 +469,21 @@ def test_fingerprint_does_not_depend_on_how_the_root_is_written(tiny, monkeypatc
     base = load_replay(tiny).fingerprint()
     monkeypatch.chdir(tiny.parent)
     assert load_replay(Path(tiny.name)).fingerprint() == base  # a relative root
+
+
+def test_a_replay_sweep_builds_each_initial_detector_once(tiny, tmp_path, monkeypatch):
+    """Before its parallel runs start, a sweep makes each distinct initial detector ready
+    once (the runs then find it cached instead of each pretraining its own)."""
+    from eal.backends.replay import ReplayScene
+    from eal.config import PRESETS
+    from eal.experiments.sweep import _pretrain_once
+
+    built: list[tuple[str, int]] = []
+    monkeypatch.setattr(ReplayScene, "initial_detector", lambda self, workdir: built.append(
+        (self.config.data, self.config.detector.image_size)))
+    base = replace(PRESETS["robot"], data=str(tiny))
+    configs = [replace(base, score=s, seed=k) for s in ("discrepancy", "random")
+               for k in (0, 1)]
+    configs.append(replace(base, detector=replace(base.detector, image_size=96)))
+    _pretrain_once(configs, lambda _: None)
+    assert built == [(str(tiny), 640), (str(tiny), 96)]

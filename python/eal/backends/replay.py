@@ -87,9 +87,5 @@ class ReplayBackend(Backend):
         self.check(config)
         return ReplayScene(config, progress)
 
-    def prepare(self, config: RunConfig, progress: Callable[[str], None]) -> None:
-        """Nothing, as before the backends: each replay run builds its initial detector
-        itself (a sweep of replay runs does not pretrain it ahead)."""
-
 
 BACKEND = ReplayBackend()
