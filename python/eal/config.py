@@ -165,7 +165,8 @@ PRESETS: dict[str, RunConfig] = {
     # The paper's budget (R = 10, T = 400, A = 20, 640 px; adaptation 50 epochs at lr 0.02)
     # on a GPU machine. The paper fine-tunes COCO weights for 50 epochs at lr 0.002; from
     # scratch that rate does not learn, so the preset pretrains 100 epochs at the from-scratch
-    # rate of the quick recipe (lr 0.01, every batch an optimiser step).
+    # rate of the quick recipe (lr 0.01, every batch an optimiser step): yolov5su at 320 px,
+    # 960 frames, 10 epochs reached mAP50 0.305 so, 0.008 at lr 0.002 (docs/benchmarks.md).
     "paper": RunConfig(
         rounds=10, steps=400, annotations=20, eval_frames=1000, house=1000,
         detector=DetectorConfig(model="yolov5su.yaml", image_size=640, pretrain_houses=64,
