@@ -18,9 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
-import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,33 +36,19 @@ def main() -> None:
 
     import torch
 
-    from eal.config import RunConfig
-    from eal.detector import Detector
-    from eal.envs.suite import static_eval_set, suite_class_names
-    from eal.evaluation import evaluate
-    from eal.pretraining import SHIPPED_DIR
+    from _retrain import retrain_and_score, run_config
 
-    run = RunConfig.from_dict(json.loads((args.run_dir / "config.json").read_text()))
+    run = run_config(args.run_dir)
     data_yaml = args.run_dir / "annotations" / "data.yaml"
     if not data_yaml.exists():
         raise SystemExit(f"retrain_noise: {data_yaml} not found (a finished run's folder?)")
     frames = len(list((args.run_dir / "annotations" / "images").iterdir()))
-    weights = next(SHIPPED_DIR.glob("*.pt"))
-    evals = static_eval_set(run.house, run.eval_frames, run.detector.image_size)
     epochs = args.epochs or run.detector.retrain_epochs
     rows = []
     for freeze in args.freeze:
         for seed in args.seeds:
-            config = replace(run.detector, seed=seed, retrain_freeze=freeze,
-                             retrain_epochs=epochs)
-            with tempfile.TemporaryDirectory(prefix="eal-retrain-noise-") as work:
-                det = Detector(config, suite_class_names(), Path(work))
-                det.initial_weights = weights
-                started = time.perf_counter()
-                det.retrain(data_yaml, f"seed{seed}")
-                seconds = time.perf_counter() - started
-                low = det.predict(list(evals.frames), conf=0.001)
-                map50 = float(evaluate(low, evals.labels, len(det.class_names)).map50)
+            map50, _, seconds = retrain_and_score(run, data_yaml, seed=seed, freeze=freeze,
+                                                  epochs=epochs)
             rows.append({"freeze": freeze, "threads": torch.get_num_threads(), "seed": seed,
                          "map50": map50, "retrain_s": round(seconds, 1)})
             print(f"freeze {freeze}, {torch.get_num_threads()} threads, seed {seed}: "
