@@ -28,7 +28,6 @@ def retrain_and_score(run, data_yaml: Path, *, seed: int | None = None,
     class absent from the set, retrain seconds)``."""
     from eal.detector import Detector
     from eal.envs.suite import static_eval_set, suite_class_names
-    from eal.evaluation import evaluate
     from eal.pretraining import SHIPPED_DIR
 
     det_cfg = run.detector
@@ -42,6 +41,5 @@ def retrain_and_score(run, data_yaml: Path, *, seed: int | None = None,
         started = time.perf_counter()
         det.retrain(Path(data_yaml), "bench")
         seconds = time.perf_counter() - started
-        metrics = evaluate(det.predict(list(evals.frames), conf=0.001), evals.labels,
-                           len(det.class_names))
+        metrics = det.evaluate(list(evals.frames), evals.labels)
     return float(metrics.map50), np.asarray(metrics.ap50, np.float64), seconds

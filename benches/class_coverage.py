@@ -40,7 +40,7 @@ def main() -> None:
 
     from _retrain import retrain_and_score, run_config
     from eal.detector import write_yolo_dataset
-    from eal.envs.suite import static_eval_set, suite_class_names, suite_env
+    from eal.envs.suite import suite_class_names, suite_env
     from eal.evaluation import annotated_split
 
     run = run_config(args.run_dir)
@@ -49,11 +49,10 @@ def main() -> None:
     if not labels:
         raise SystemExit(f"class_coverage: no annotations under {annotations}")
     shown = {c for f in labels for c in _label_classes(f)}
-    evals = static_eval_set(run.house, run.eval_frames, run.detector.image_size)
-    n_classes = len(suite_class_names())
-    in_set = np.full(n_classes, np.nan)
-    in_set[sorted({int(c) for g in evals.labels for c in g.classes})] = 0.0
-    _, missing = annotated_split(in_set, shown)
+    # Round 0's AP50 is finite exactly for the classes of the house's held-out set.
+    rounds = json.loads((args.run_dir / "metrics.json").read_text())["rounds"]
+    ap0 = np.array([np.nan if a is None else a for a in rounds[0]["ap50"]], np.float64)
+    _, missing = annotated_split(ap0, shown)
     rng = np.random.default_rng(args.seed)
 
     frames, truths = [], []

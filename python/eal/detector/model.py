@@ -289,8 +289,7 @@ class Detector:
                 batch: int | None = None) -> list[Detections]:
         """Predictions of uint8 ``(H, W, 3)`` RGB frames, ``batch`` frames at a time (default:
         :meth:`predict_batch`, sized for the device on the first call); a bar shows progress
-        when the frames
-        take more than a few batches (the buffer's refresh after a retrain).
+        when the frames take more than a few batches (the buffer's refresh after a retrain).
 
         Returns, per frame, :class:`Detections` with boxes in the frame's pixels and float32
         ``(N, C)`` class-probability vectors (the sigmoid class scores of the kept anchor,
