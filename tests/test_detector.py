@@ -90,6 +90,45 @@ def test_predictions_do_not_depend_on_the_batch(detector, monkeypatch):
     assert detector.predict_batch() == 1
 
 
+def test_predictions_come_from_a_fused_channels_last_copy(detector):
+    import torch
+
+    from eal.detector.ultralytics_glue import inference_network
+
+    net = detector.detection_model
+    fast = detector._predictor_net
+    assert fast is not net and fast.is_fused() and not net.is_fused()
+    convs = [m.weight for m in fast.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
+    # The same outputs as the network it was made of, to float rounding.
+    x = torch.rand(2, 3, 64, 64, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        want, got = net.eval()(x)[0], fast(x)[0]
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-3)
+    # Each load makes a new copy: a retrain's weights are what predict() uses.
+    detector.load(detector.initial_weights)
+    assert detector._predictor_net is not fast
+    assert inference_network(net) is not net and not net.is_fused()
+
+
+def test_cpu_trainings_convert_the_model_in_place():
+    import torch
+
+    from eal.detector.ultralytics_glue import channels_last_on_cpu
+
+    class Trainer:
+        model = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.Conv2d(4, 4, 1))
+        ema = type("Ema", (), {"ema": torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3))})()
+
+    params = list(Trainer.model.parameters())
+    channels_last_on_cpu(Trainer)
+    # The optimiser holds the parameters: they stay the same objects.
+    assert list(Trainer.model.parameters()) == params
+    for module in (Trainer.model, Trainer.ema.ema):
+        assert all(m.weight.is_contiguous(memory_format=torch.channels_last)
+                   for m in module if m.weight.shape[-1] > 1)
+
+
 def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monkeypatch):
     calls = []
 
@@ -150,13 +189,27 @@ def test_a_frozen_backbone_stays_as_pretrained(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_training_skips_ultralytics_validation(tmp_path, monkeypatch):
+def test_training_skips_ultralytics_validation_and_runs_channels_last(tmp_path, monkeypatch):
     from ultralytics.models.yolo.detect import DetectionValidator
 
     def refuse(self, *args, **kwargs):
         raise AssertionError("ultralytics' validator ran")
 
     monkeypatch.setattr(DetectionValidator, "__call__", refuse)
+    # The CPU training runs in the channels-last layout.
+    import torch
+
+    import eal.detector.model as model_module
+
+    layouts = []
+
+    def record_layout(trainer):
+        channels_last(trainer)
+        layouts.extend(p.is_contiguous(memory_format=torch.channels_last)
+                       for p in trainer.model.parameters() if p.ndim == 4 and p.shape[-1] > 1)
+
+    channels_last = model_module.channels_last_on_cpu
+    monkeypatch.setattr(model_module, "channels_last_on_cpu", record_layout)
     monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
     det = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=2),
                    ["a", "b"], tmp_path / "work")
@@ -165,6 +218,7 @@ def test_training_skips_ultralytics_validation(tmp_path, monkeypatch):
     truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 2
     weights = det.retrain(write_yolo_dataset(tmp_path / "ds", frames, truths, ["a", "b"]), "r")
     assert weights.name == "last.pt" and weights.exists()
+    assert layouts and all(layouts)
 
 
 class _RunsCode:

@@ -151,6 +151,7 @@ def test_eal_pretrain_cli_and_its_weights_run(cache, tmp_path, capsys):
         (["--model", "/nonexistent/w.pt"], "does not exist"),
         (["--houses", "65"], "houses must be in"),
         (["--epochs", "0"], "pretrain_epochs must each be >= 1"),
+        (["--mosaic", "1.5"], "pretrain_mosaic must be in [0, 1]"),
         (["--eval-frames", "0"], "eval_frames"),
         (["--preset", "huge"], "unknown preset"),
     ],
@@ -160,6 +161,32 @@ def test_eal_pretrain_bad_options_exit_2(argv, message, capsys, cache):
 
     assert main(["pretrain", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_the_pretraining_mosaic_reaches_ultralytics_and_the_key(cache, tmp_path, monkeypatch):
+    from ultralytics import YOLO
+
+    from eal.detector import Detector
+
+    names = ["a", "b"]
+    # Trainings made before the setting existed had mosaic 1.0: their keys are unchanged.
+    assert replace(TINY, pretrain_mosaic=1.0).key(names) == TINY.key(names)
+    assert replace(TINY, pretrain_mosaic=0.0).key(names) != TINY.key(names)
+    seen: dict = {}
+
+    class Stop(Exception):
+        pass
+
+    def train(self, **kwargs):
+        seen.update(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(YOLO, "train", train)
+    det = Detector(replace(TINY, pretrain_mosaic=0.25), names, tmp_path / "work")
+    with pytest.raises(Stop):
+        det.pretrain(lambda root: tmp_path / "data.yaml")
+    assert seen["mosaic"] == 0.25 and seen["fliplr"] == 0.5
+    assert det.train_settings(1, 0.01, 0.25)["mosaic"] == 0.25
 
 
 def test_the_shipped_weights_are_the_quick_presets_and_detect(cache, tmp_path):

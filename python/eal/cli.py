@@ -69,6 +69,7 @@ PRETRAIN_OPTIONS = {
     "epochs": ("pretrain_epochs", int, "training epochs"),
     "lr": ("pretrain_lr", float, "initial learning rate (SGD)"),
     "nbs": ("pretrain_nominal_batch", int, "ultralytics' nominal batch (gradient accumulation)"),
+    "mosaic": ("pretrain_mosaic", float, "probability of a 4-frame mosaic per image (0: off)"),
     "batch": ("batch", int, "batch size"),
     "device": ("device", str, "cpu, or a CUDA device such as 0"),
     "seed": ("seed", int, "seeds the frames and the training"),

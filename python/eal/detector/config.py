@@ -68,6 +68,10 @@ class DetectorConfig:
         pretrain_nominal_batch: ultralytics' ``nbs`` for pretraining (its default: 64; the
             quick preset's 16 makes every batch an optimiser step, measured in
             docs/benchmarks.md).
+        pretrain_mosaic: the probability that a pretraining image is a mosaic of four frames
+            (ultralytics' ``mosaic``, its default and the paper's: 1.0; 0 turns it off; off
+            for the last quarter of the epochs, at most 10, either way). The adaptation keeps
+            1.0.
         pretrain_save_period: keep a checkpoint every this many epochs (0: only the last);
             ``eal pretrain --curve-every`` uses it for the learning curve. It does not change
             the weights, so it is not part of the cache key.
@@ -94,6 +98,7 @@ class DetectorConfig:
     pretrain_epochs: int = 50
     pretrain_lr: float = 0.002
     pretrain_nominal_batch: int = 64
+    pretrain_mosaic: float = 1.0
     pretrain_save_period: int = 0
     retrain_epochs: int = 50
     retrain_lr: float = 0.02
@@ -120,6 +125,7 @@ class DetectorConfig:
             ("batch", self.batch >= 1, ">= 1"),
             ("retrain_nominal_batch", self.retrain_nominal_batch >= 1, ">= 1"),
             ("pretrain_nominal_batch", self.pretrain_nominal_batch >= 1, ">= 1"),
+            ("pretrain_mosaic", 0.0 <= self.pretrain_mosaic <= 1.0, "in [0, 1]"),
             ("pretrain_save_period", self.pretrain_save_period >= 0, ">= 0"),
             ("retrain_warmup_epochs", 0 <= self.retrain_warmup_epochs < math.inf,
              "finite and >= 0"),
@@ -160,5 +166,9 @@ class DetectorConfig:
         fields = {k: v for k, v in asdict(self).items()
                   if not k.startswith("retrain_")
                   and k not in ("conf", "nms_iou", "device", "pretrain_save_period")}
+        # Trainings made before the setting existed had mosaic 1.0: their keys (the shipped
+        # detector's among them) stay what they were.
+        if fields["pretrain_mosaic"] == 1.0:
+            del fields["pretrain_mosaic"]
         blob = json.dumps([fields, list(class_names), extra], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]

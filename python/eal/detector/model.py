@@ -17,9 +17,11 @@ from eal.detector.cache import cache_dir, file_sha256
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
+    channels_last_on_cpu,
     check_weights_file,
     epoch_log,
     epoch_losses,
+    inference_network,
     keep_threads,
     prepare_ultralytics,
     skip_validation,
@@ -63,6 +65,7 @@ class Detector:
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
         self._model = None
+        self._predictor_net = None
         self.weights: Path | None = None
         self.initial_weights: Path | None = None
         self.key: str | None = None
@@ -137,6 +140,7 @@ class Detector:
                 weights = self._train(self.config.model, data, self.config.pretrain_epochs,
                                       self.config.pretrain_lr, "train",
                                       nominal_batch=self.config.pretrain_nominal_batch,
+                                      mosaic=self.config.pretrain_mosaic,
                                       project=folder, resume=True,
                                       save_period=self.config.pretrain_save_period)
                 source = "pretrained"
@@ -162,11 +166,13 @@ class Detector:
         seconds across resumes), as :meth:`pretrain` wrote it."""
         return epoch_log(Path(folder) / "train" / "epochs.jsonl")
 
-    def train_settings(self, epochs: int, lr: float) -> dict:
-        """The ultralytics arguments that every eal training fixes (for model cards)."""
+    def train_settings(self, epochs: int, lr: float,
+                       mosaic: float = TRAIN_AUGMENTATION["mosaic"]) -> dict:
+        """The ultralytics arguments of an eal training (for model cards)."""
         return {"epochs": epochs, "lr0": lr, "optimizer": "SGD", "imgsz": self.config.image_size,
                 "batch": self.config.batch, "amp": False, "workers": 0, "deterministic": True,
-                "close_mosaic": max(0, min(10, epochs // 4)), **TRAIN_AUGMENTATION}
+                "close_mosaic": max(0, min(10, epochs // 4)),
+                **TRAIN_AUGMENTATION, "mosaic": float(mosaic)}
 
     def load(self, weights: Path) -> None:
         """Loads ``.pt`` weights as the current model."""
@@ -184,6 +190,7 @@ class Detector:
                              f"{len(self.class_names)}")
         # On its device once, here: predict() runs every step and must not move it again.
         self._model.model.to(torch_device(self.config.device)).eval()
+        self._predictor_net = inference_network(self._model.model)
         self.weights = weights
 
     def retrain(self, data_yaml: Path, tag: str) -> Path:
@@ -199,7 +206,8 @@ class Detector:
         return weights
 
     def _train(self, init: str | Path, data_yaml: Path, epochs: int, lr: float, tag: str,
-               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0, *,
+               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
+               mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
                project: Path | None = None, resume: bool = False,
                save_period: int = 0) -> Path:
         """One ultralytics training into ``project/tag`` (default: ``workdir/train/tag``);
@@ -225,6 +233,7 @@ class Detector:
         model = YOLO(str(start))
         model.add_callback("on_pretrain_routine_start", keep_threads)
         model.add_callback("on_pretrain_routine_end", skip_validation)
+        model.add_callback("on_pretrain_routine_end", channels_last_on_cpu)
         earlier = epoch_log(log) if resuming else []
         offset = float(earlier[-1]["elapsed_s"]) if earlier else 0.0
         started = time.perf_counter()
@@ -247,7 +256,8 @@ class Detector:
                        f"~{left:.0f} s left)")
 
         model.add_callback("on_train_epoch_end", epoch_done)
-        settings = self.train_settings(epochs, lr)
+        settings = self.train_settings(epochs, lr, mosaic)
+        augmentation = {k: settings[k] for k in TRAIN_AUGMENTATION}
         if resuming:
             if report is not None:
                 report(f"  {tag}: resuming the interrupted training from {last}")
@@ -260,7 +270,7 @@ class Detector:
                 deterministic=True, project=str(project), name=tag, exist_ok=True,
                 verbose=False, pretrained=True, close_mosaic=settings["close_mosaic"],
                 warmup_epochs=warmup_epochs, nbs=nominal_batch, freeze=freeze or None,
-                save_period=save_period if save_period > 0 else -1, **TRAIN_AUGMENTATION,
+                save_period=save_period if save_period > 0 else -1, **augmentation,
             )
         trainer = model.trainer
         last = Path(trainer.save_dir) / "weights" / "last.pt"
@@ -303,9 +313,8 @@ class Detector:
         if self._model is None:
             raise EalError("detector: no model loaded")
         conf = self.config.conf if conf is None else conf
-        net = self._model.model
+        net = self._predictor_net
         device = next(net.parameters()).device
-        net.eval()
         size = self.config.image_size
         nc = len(self.class_names)
         if batch is None:

@@ -1,6 +1,7 @@
 """What eal changes in ultralytics' behaviour, in one place: offline settings, torch's threads,
-the skipped validation passes, the per-epoch log, the augmentation of every training, and the
-scan that refuses a weights file whose unpickling would run code."""
+the skipped validation passes, the channels-last layout on CPUs, the per-epoch log, the
+augmentation of every training, and the scan that refuses a weights file whose unpickling
+would run code."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ from eal.errors import InputError
 
 __all__ = [
     "TRAIN_AUGMENTATION",
+    "channels_last_on_cpu",
     "check_weights_file",
     "epoch_log",
     "epoch_losses",
+    "inference_network",
     "keep_threads",
     "prepare_ultralytics",
     "skip_validation",
@@ -115,6 +118,46 @@ def keep_threads(trainer) -> None:
 
     if _TORCH_THREADS is not None and torch.get_num_threads() != _TORCH_THREADS:
         torch.set_num_threads(_TORCH_THREADS)
+
+
+def channels_last_on_cpu(trainer) -> None:
+    """Trains a CPU model in the channels-last (NHWC) memory layout.
+
+    oneDNN's convolutions run faster on NHWC tensors: on a 2-core x86 CPU a forward and
+    backward pass of the quick preset's yolov5nu (batch 16, 320 px, backbone frozen) took
+    0.68 s against 0.87 s (docs/benchmarks.md). Each convolution's output follows its weight's
+    layout, so the batches need no conversion. The model and its EMA copy are converted in
+    place after ultralytics built the optimiser (the parameters stay the same objects);
+    ultralytics saves checkpoints in the default layout again. GPU trainings are left as
+    ultralytics sets them up (not measured there).
+    """
+    import torch
+
+    if next(trainer.model.parameters()).device.type != "cpu":
+        return
+    trainer.model.to(memory_format=torch.channels_last)
+    if getattr(trainer, "ema", None) is not None:
+        trainer.ema.ema.to(memory_format=torch.channels_last)
+
+
+def inference_network(net):
+    """A copy of an ultralytics ``DetectionModel`` for predictions, in eval mode on ``net``'s
+    device: each batch norm folded into its convolution (ultralytics' ``fuse``, what its own
+    predictor does) and, on a CPU, in the channels-last layout (what its ``AutoBackend`` picks
+    on x86 CPUs). Predictions of the quick preset's yolov5nu, batch 16 at 320 px on one core:
+    264-279 ms against 410 ms unfused in the default layout; its raw outputs differ from the
+    unfused network's by float rounding (at most 5e-4 on a batch of 16).
+    ``net`` itself is left as it is (the feature encoder copies its unfused backbone).
+    """
+    import copy
+
+    import torch
+
+    fast = copy.deepcopy(net).eval()
+    fast.fuse(verbose=False)
+    if next(fast.parameters()).device.type == "cpu":
+        fast.to(memory_format=torch.channels_last)
+    return fast
 
 
 def epoch_losses(trainer) -> dict[str, float]:
