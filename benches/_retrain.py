@@ -1,5 +1,6 @@
-"""What the retraining benches share: Algorithm 1's RETRAIN of the shipped initial detector
-on a YOLO dataset, scored on a suite house's static held-out set."""
+"""What the retraining benches share: a detector that starts from the shipped initial weights,
+and Algorithm 1's RETRAIN of it on a YOLO dataset, scored on a suite house's static held-out
+set."""
 
 from __future__ import annotations
 
@@ -19,6 +20,18 @@ def run_config(run_dir: Path):
     return RunConfig.from_dict(json.loads((Path(run_dir) / "config.json").read_text()))
 
 
+def shipped_detector(config, workdir: Path):
+    """A :class:`eal.detector.Detector` of ``config`` (a ``DetectorConfig``) whose initial
+    weights, those every retrain starts from, are the shipped detector's."""
+    from eal.detector import Detector
+    from eal.envs.suite import suite_class_names
+    from eal.pretraining import SHIPPED_DIR
+
+    det = Detector(config, suite_class_names(), Path(workdir))
+    det.initial_weights = next(SHIPPED_DIR.glob("*.pt"))
+    return det
+
+
 def retrain_and_score(run, data_yaml: Path, *, seed: int | None = None,
                       freeze: int | None = None, epochs: int | None = None
                       ) -> tuple[float, np.ndarray, float]:
@@ -26,9 +39,7 @@ def retrain_and_score(run, data_yaml: Path, *, seed: int | None = None,
     of ``seed``, ``freeze``, ``epochs`` overrides its own when given) and scores it on the
     run house's static held-out set: ``(mAP50, AP50 per class as float (C,) with NaN for a
     class absent from the set, retrain seconds)``."""
-    from eal.detector import Detector
-    from eal.envs.suite import static_eval_set, suite_class_names
-    from eal.pretraining import SHIPPED_DIR
+    from eal.envs.suite import static_eval_set
 
     det_cfg = run.detector
     config = replace(det_cfg, seed=det_cfg.seed if seed is None else seed,
@@ -36,8 +47,7 @@ def retrain_and_score(run, data_yaml: Path, *, seed: int | None = None,
                      retrain_epochs=det_cfg.retrain_epochs if epochs is None else epochs)
     evals = static_eval_set(run.house, run.eval_frames, det_cfg.image_size)
     with tempfile.TemporaryDirectory(prefix="eal-retrain-bench-") as work:
-        det = Detector(config, suite_class_names(), Path(work))
-        det.initial_weights = next(SHIPPED_DIR.glob("*.pt"))
+        det = shipped_detector(config, Path(work))
         started = time.perf_counter()
         det.retrain(Path(data_yaml), "bench")
         seconds = time.perf_counter() - started

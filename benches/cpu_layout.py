@@ -1,7 +1,7 @@
 """What the CPU layouts of eal's detector buy: the shipped initial detector retrained and
 evaluated as eal does it (channels-last training, predictions from a fused channels-last
 copy) against the same work in ultralytics' default layout without fusion, in one process,
-alternating the two so that both see the same machine.
+after an untimed warm-up training, alternating the two so that both see the same machine.
 
     [OMP_NUM_THREADS=1] python benches/cpu_layout.py [--frames 40] [--epochs 5]
                                                      [--repeats 2] [--out FILE.json]
@@ -37,10 +37,10 @@ def main() -> None:
     import torch
 
     import eal.detector.model as model_module
+    from _retrain import shipped_detector
     from eal.config import QUICK_DETECTOR
-    from eal.detector import Detector, write_yolo_dataset
+    from eal.detector import write_yolo_dataset
     from eal.envs.suite import static_eval_set, suite_class_names
-    from eal.pretraining import SHIPPED_DIR
 
     names = suite_class_names()
     evals = static_eval_set(1000, 200, QUICK_DETECTOR.image_size)
@@ -53,13 +53,16 @@ def main() -> None:
         data = write_yolo_dataset(Path(work) / "ds", frames[:args.frames],
                                   evals.labels[:args.frames], names)
         config = replace(QUICK_DETECTOR, retrain_epochs=args.epochs)
+        # The first training of a process pays one-off costs (imports, torch's deterministic
+        # set-up: about 1.5 s here); an untimed one keeps them out of the first layout timed.
+        shipped_detector(replace(config, retrain_epochs=1), Path(work) / "warm-up").retrain(
+            data, "warm-up")
         for repeat in range(args.repeats):
             for name, (training, inference) in (("default", default_layouts),
                                                 ("eal", eal_layouts)):
                 model_module.channels_last_on_cpu = training
                 model_module.inference_network = inference
-                det = Detector(config, names, Path(work) / f"{name}{repeat}")
-                det.initial_weights = next(SHIPPED_DIR.glob("*.pt"))
+                det = shipped_detector(config, Path(work) / f"{name}{repeat}")
                 started = time.perf_counter()
                 det.retrain(data, "bench")
                 timings[name].setdefault("retrain_s", []).append(time.perf_counter() - started)
