@@ -171,6 +171,8 @@ CLI = [
     (["sweep", "--config", "/no/sweep.toml", "--out", "x"], "/no/sweep.toml"),
     (["report", "/no/folder"], "/no/folder"),
     (["diagnose", "/no/folder"], "/no/folder"),
+    (["repeat", "/no/folder", "."], "/no/folder"),
+    (["repeat", ".", ".", "--repetitions", "0"], "--repetitions"),
     (["diagnose", ".", "--confidences", "2"], "2.0"),
     (["pretrain", "--image-size", "100"], "100"),
     (["record", "--house", "-1", "--out", "never"], "house must be an int >= 0, got -1"),

@@ -152,3 +152,55 @@ def test_one_seed_a_house_is_flagged(tmp_path):
         _fake_run(tmp_path, "discrepancy", house, 0, 0.5)
         _fake_run(tmp_path, "random", house, 0, 0.3)
     assert "Too few runs for intervals" in make_report(tmp_path, repetitions=50).read_text()
+
+
+def test_repeat_pairs_configurations_and_measures_the_noise_by_hand(tmp_path):
+    from eal.experiments.repeat import execution_noise, make_repeat_report, pair_runs
+
+    # A: finals 0.50, 0.52, 0.54 (seeds 0-2) for two methods in one house; B: the same runs
+    # moved by +0.02, -0.02, 0 and one configuration (seed 2 of random) missing.
+    moves = {0: 0.02, 1: -0.02, 2: 0.0}
+    for score in ("discrepancy", "random"):
+        for s in (0, 1, 2):
+            _fake_run(tmp_path / "a", score, 1000, s, 0.50 + 0.02 * s)
+            if not (score == "random" and s == 2):
+                _fake_run(tmp_path / "b", score, 1000, s, 0.50 + 0.02 * s + moves[s])
+    pairs = pair_runs(find_runs(tmp_path / "a"), find_runs(tmp_path / "b"))
+    assert [(a.method, a.seed) for a, _ in pairs] == [
+        ("discrepancy / adaptive", 0), ("discrepancy / adaptive", 1),
+        ("discrepancy / adaptive", 2), ("random / adaptive", 0), ("random / adaptive", 1)]
+    final = execution_noise(pairs, -1, repetitions=500)
+    d = np.array([0.02, -0.02, 0.0, 0.02, -0.02])
+    assert final.round == 2 and final.pairs == 5 and final.identical == 1
+    assert final.mean_shift == pytest.approx(d.mean())
+    assert final.shift_low <= final.mean_shift <= final.shift_high
+    assert final.mean_abs_difference == pytest.approx(0.016)
+    assert final.execution_sd == pytest.approx(np.std(d, ddof=1) / np.sqrt(2))
+    # Within-group variances: A discrepancy (0.50, 0.52, 0.54), A random (0.50, 0.52),
+    # B discrepancy (0.52, 0.50, 0.54), B random (0.52, 0.50).
+    groups = [[0.50, 0.52, 0.54], [0.50, 0.52], [0.52, 0.50, 0.54], [0.52, 0.50]]
+    assert final.seed_sd == pytest.approx(np.sqrt(np.mean([np.var(g, ddof=1)
+                                                           for g in groups])))
+    start = execution_noise(pairs, 0, repetitions=500)  # round 0: 0 in every fake run
+    assert start.identical == 5 and start.execution_sd == 0.0
+    assert execution_noise(pairs, -1, repetitions=500, seed=3) == \
+        execution_noise(pairs, -1, repetitions=500, seed=3)
+
+    report = make_repeat_report(tmp_path / "a", tmp_path / "b", repetitions=500)
+    assert report == tmp_path / "b" / "repeat" / "repeat.md"
+    text = report.read_text()
+    assert "5 configurations" in text and "| Prediction Discrepancy, Adaptive | 3 |" in text
+    rows = (report.parent / "repeat.csv").read_text().splitlines()
+    assert len(rows) == 1 + 5 and "final_difference" in rows[0]
+
+
+def test_repeat_rejects_folders_it_cannot_pair(tmp_path):
+    from eal.experiments.repeat import make_repeat_report, pair_runs
+
+    _fake_run(tmp_path / "a", "random", 1000, 0, 0.5)
+    _fake_run(tmp_path / "b", "random", 1001, 0, 0.5)
+    with pytest.raises(eal.InputError, match="no finished configuration"):
+        make_repeat_report(tmp_path / "a", tmp_path / "b")
+    _fake_run(tmp_path / "a" / "again", "random", 1000, 0, 0.6)
+    with pytest.raises(eal.InputError, match="twice"):
+        pair_runs(find_runs(tmp_path / "a"), find_runs(tmp_path / "b"))

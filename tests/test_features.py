@@ -85,6 +85,16 @@ def test_features_do_not_depend_on_the_batch():
         _yolo_encoder().encode([images[0], images[0][:80]], boxes[:2])
 
 
+def test_a_long_encoding_shows_a_progress_bar(capsys):
+    rng = np.random.default_rng(2)
+    images = [rng.integers(0, 255, (64, 64, 3), dtype=np.uint8) for _ in range(6)]
+    boxes = [np.array([[5, 5, 40, 50]], np.float32)] * 6
+    _yolo_encoder(batch=1).encode(images, boxes)  # 6 batches: a bar
+    assert "encoding 6 frames" in capsys.readouterr().err
+    _yolo_encoder(batch=16).encode(images, boxes)  # one batch: none
+    assert "encoding" not in capsys.readouterr().err
+
+
 @pytest.mark.needs_hardware("a CUDA GPU")
 def test_the_encoder_runs_on_the_detectors_gpu():
     if not torch.cuda.is_available():

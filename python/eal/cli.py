@@ -133,6 +133,17 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _repeat(args: argparse.Namespace) -> int:
+    from eal.experiments.repeat import make_repeat_report
+
+    if args.repetitions < 1:
+        raise InputError(f"repeat: --repetitions must be >= 1, got {args.repetitions}")
+    path = make_repeat_report(Path(args.a), Path(args.b), Path(args.out) if args.out else None,
+                              repetitions=args.repetitions, seed=args.seed)
+    print(path)
+    return 0
+
+
 def _diagnose(args: argparse.Namespace) -> int:
     from eal.experiments.diagnose import diagnose
     from eal.scoring import SCORES
@@ -238,6 +249,15 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
     r.add_argument("--seed", type=int, default=0)
     r.set_defaults(handler=_report)
+    e = sub.add_parser("repeat", help="the same runs executed twice (folders A and B): how far "
+                                      "each configuration moves between executions against "
+                                      "between seeds")
+    e.add_argument("a")
+    e.add_argument("b")
+    e.add_argument("--out", default=None, help="default: B/repeat")
+    e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
+    e.add_argument("--seed", type=int, default=0)
+    e.set_defaults(handler=_repeat)
     d = sub.add_parser("diagnose", help="why methods rank as they do: what each round of "
                                         "every finished run under DIR selected, and (with "
                                         "--score-study) how each score ranks its frames")

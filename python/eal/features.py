@@ -62,7 +62,8 @@ class BoxEncoder:
             return int(self.backbone(torch.zeros(1, 3, 64, 64, device=self.device)).shape[1])
 
     def encode(self, images: Sequence[np.ndarray], boxes: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """Features of each image's boxes.
+        """Features of each image's boxes, ``self.batch`` images at a time; a bar shows
+        progress when they take more than a few batches.
 
         Args:
             images: uint8 ``(H, W, 3)`` RGB frames (one size for all).
@@ -82,8 +83,14 @@ class BoxEncoder:
                 or shape[2] != 3:
             raise InputError(f"features: expected uint8 (H, W, 3) images of one size, got "
                              f"{sorted(str(d) for d in dtypes)} {sorted(shapes)}")
+        from tqdm.auto import tqdm
+
         out: list[np.ndarray] = []
-        for start in range(0, len(images), self.batch):
+        starts = range(0, len(images), self.batch)
+        if len(starts) > 4:  # the selection's 3A candidates and every annotated frame
+            starts = tqdm(starts, desc=f"encoding {len(images)} frames", leave=False,
+                          mininterval=1.0, unit="batch")
+        for start in starts:
             out.extend(self._encode(images[start:start + self.batch],
                                     boxes[start:start + self.batch]))
         return out
