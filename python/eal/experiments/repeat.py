@@ -150,8 +150,10 @@ def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
         f"{len(pairs)} configurations (model, method, house, seed) finished in both "
         f"A = `{dir_a}` and B = `{dir_b}`. Execution noise: the spread of one "
         "configuration between the two executions, std(B - A) / sqrt(2); seed spread: "
-        "between the seeds of one method and house, pooled. A ratio near 1 means a rerun "
-        "moves a result as far as another seed does.", "",
+        "between the seeds of one method and house, pooled. The ratio squared is the share "
+        "of the seed-to-seed variance that rerunning the same seed shows as well: near 1, a "
+        "rerun moves a result as far as another seed does, and what a seed gives is a random "
+        "draw.", "",
         "| round | pairs | identical | mean shift B - A [95 %] | mean abs difference "
         "| execution noise (sd) | seed spread (sd) | ratio |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
