@@ -95,6 +95,16 @@ def test_a_long_encoding_shows_a_progress_bar(capsys):
     assert "encoding" not in capsys.readouterr().err
 
 
+def test_batch_starts_shows_a_bar_past_a_few_batches(capsys):
+    from eal.progress import FEW_BATCHES, batch_starts
+
+    few = batch_starts(FEW_BATCHES * 3, 3, "predicting")  # exactly FEW_BATCHES slices
+    assert list(few) == [0, 3, 6, 9] and isinstance(few, range)
+    assert capsys.readouterr().err == ""
+    assert list(batch_starts(16, 3, "predicting")) == [0, 3, 6, 9, 12, 15]
+    assert "predicting 16 frames" in capsys.readouterr().err
+
+
 @pytest.mark.needs_hardware("a CUDA GPU")
 def test_the_encoder_runs_on_the_detectors_gpu():
     if not torch.cuda.is_available():

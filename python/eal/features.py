@@ -16,6 +16,7 @@ import numpy as np
 
 from eal._compat import hide_triton_without_gpu
 from eal.errors import InputError
+from eal.progress import batch_starts
 
 __all__ = ["BoxEncoder", "make_encoder"]
 
@@ -83,14 +84,8 @@ class BoxEncoder:
                 or shape[2] != 3:
             raise InputError(f"features: expected uint8 (H, W, 3) images of one size, got "
                              f"{sorted(str(d) for d in dtypes)} {sorted(shapes)}")
-        from tqdm.auto import tqdm
-
         out: list[np.ndarray] = []
-        starts = range(0, len(images), self.batch)
-        if len(starts) > 4:  # the selection's 3A candidates and every annotated frame
-            starts = tqdm(starts, desc=f"encoding {len(images)} frames", leave=False,
-                          mininterval=1.0, unit="batch")
-        for start in starts:
+        for start in batch_starts(len(images), self.batch, "encoding"):
             out.extend(self._encode(images[start:start + self.batch],
                                     boxes[start:start + self.batch]))
         return out

@@ -28,6 +28,7 @@ from eal.detector.ultralytics_glue import (
 )
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
+from eal.progress import batch_starts
 from eal.store import write_json
 
 __all__ = ["Detector"]
@@ -307,7 +308,6 @@ class Detector:
         """
         import cv2
         import torch
-        from tqdm.auto import tqdm
         from ultralytics.utils.nms import non_max_suppression
 
         if self._model is None:
@@ -325,11 +325,7 @@ class Detector:
         if batch < 1:
             raise InputError(f"predict: batch must be >= 1, got {batch}")
         out: list[Detections] = []
-        starts = range(0, len(frames), batch)
-        if len(starts) > 4:
-            starts = tqdm(starts, desc=f"predicting {len(frames)} frames", leave=False,
-                          mininterval=1.0, unit="batch")
-        for start in starts:
+        for start in batch_starts(len(frames), batch, "predicting"):
             chunk = frames[start:start + batch]
             scales, tensors = [], []
             for rgb in chunk:
