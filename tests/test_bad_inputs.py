@@ -197,6 +197,12 @@ def test_hostile_files_are_input_errors(tmp_path, capsys):
     (junk / "metrics.json").write_text('{"rounds": [{}, {}, {}]}')
     assert main(["report", str(tmp_path / "junk")]) == 2
     assert "is not an eal run" in capsys.readouterr().err
+    binary = tmp_path / "runs.csv"  # a report's table, as far as its name goes
+    binary.write_bytes(bytes(range(256)) * 4)
+    assert main(["report", str(binary)]) == 2
+    assert "is not a runs.csv" in capsys.readouterr().err
+    assert main(["repeat", str(binary), str(tmp_path / "junk")]) == 2
+    assert "is not a runs.csv" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(("argv", "value"), CLI, ids=[" ".join(a) for a, _ in CLI])

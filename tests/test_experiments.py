@@ -204,3 +204,59 @@ def test_repeat_rejects_folders_it_cannot_pair(tmp_path):
     _fake_run(tmp_path / "a" / "again", "random", 1000, 0, 0.6)
     with pytest.raises(eal.InputError, match="twice"):
         pair_runs(find_runs(tmp_path / "a"), find_runs(tmp_path / "b"))
+
+
+def test_a_reports_runs_table_stands_in_for_its_run_folders(tmp_path):
+    from eal.experiments.repeat import make_repeat_report
+    from eal.experiments.report import RUNS_TABLE
+
+    for score, final in (("discrepancy", 0.5), ("random", 0.3)):
+        for seed in (0, 1):
+            _fake_run(tmp_path / "runs", score, 1000, seed, final + 0.01 * seed)
+    report = make_report(tmp_path / "runs", tmp_path / "report", repetitions=200)
+    table = report.parent / RUNS_TABLE
+    assert len(table.read_text().splitlines()) == 1 + 4 * 3  # a row per run and round
+    # Read back: the same runs, the same metrics to the last digit, None kept as None.
+    by_key = {r.key: r for r in find_runs(tmp_path / "runs")}
+    again = find_runs(table)
+    assert sorted(r.key for r in again) == sorted(by_key)
+    for r in again:
+        assert r.rounds == [{m: v for m, v in d.items() if m in r.rounds[0]}
+                            for d in by_key[r.key].rounds]
+        assert r.rounds[0]["f1_annot"] is None and r.path == by_key[r.key].path
+    # A report remade from the table alone writes the same curves.
+    remade = make_report(table, tmp_path / "remade", repetitions=200)
+    assert (remade.parent / "map50_by_round.csv").read_text() == \
+        (report.parent / "map50_by_round.csv").read_text()
+    # ... and eal repeat compares a table with a folder: every pair identical.
+    text = make_repeat_report(table, tmp_path / "runs", tmp_path / "rep",
+                              repetitions=100).read_text()
+    assert "4 configurations" in text and "| 2 | 4 | 4 |" in text
+
+
+def test_pooled_executions_are_said_in_the_report(tmp_path):
+    for side, move in (("a", 0.0), ("b", 0.02)):
+        for seed in (0, 1):
+            _fake_run(tmp_path / side, "random", 1000, seed, 0.4 + move)
+    text = make_report([tmp_path / "a", tmp_path / "b"], tmp_path / "pooled",
+                       repetitions=100).read_text()
+    assert "4 finished runs" in text and "2 seeds" in text
+    assert "**Executions pooled:** 2 of 2 configurations" in text
+    assert "Executions pooled" not in make_report(tmp_path / "a", repetitions=100).read_text()
+
+
+def test_a_broken_runs_table_is_an_input_error(tmp_path):
+    bad = tmp_path / "runs.csv"
+    bad.write_text("model,method\nx,y\n")
+    with pytest.raises(eal.InputError, match=r"not a runs\.csv"):
+        find_runs(bad)
+    bad.write_text("run,model,method,house,seed,round,map50,object_annotations,"
+                   "class_entropy_bits,f1_annot\nr,m,random / adaptive,1000,zero,0,0.5,,,\n")
+    with pytest.raises(eal.InputError, match="line 2"):
+        find_runs(bad)
+    bad.write_text("run,model,method,house,seed,round,map50,object_annotations,"
+                   "class_entropy_bits,f1_annot\nr,m,random / adaptive,1000,0,1,0.5,,,\n")
+    with pytest.raises(eal.InputError, match="rounds"):
+        find_runs(bad)
+    with pytest.raises(eal.InputError, match="neither a folder"):
+        find_runs(tmp_path / "missing")

@@ -58,6 +58,9 @@ def test_local_sweep_runs_then_skips_finished_runs(tmp_path, sweep_file):
     lines: list[str] = []
     dirs = run_sweep(spec, out, workers=2, progress=lines.append)
     assert all(is_finished(d, cfg) for d, (_, cfg) in zip(dirs, expand(spec), strict=True))
+    assert any(line.startswith("sweep: 2/2 done (") and "about 0:00:00 left" in line
+               for line in lines)
+    assert lines[-1].startswith("sweep: 2 runs done in ")
     lines.clear()
     run_sweep(spec, out, workers=2, progress=lines.append)
     assert "2 already finished, 0 to run" in lines[0]
@@ -78,6 +81,24 @@ def test_ray_executor_on_a_local_instance(tmp_path, sweep_file):
     spec = load_sweep(sweep_file)
     dirs = run_sweep(spec, tmp_path / "ray", executor="ray", progress=lambda s: None)
     assert all(is_finished(d, cfg) for d, (_, cfg) in zip(dirs, expand(spec), strict=True))
+
+
+def test_the_sweeps_clock_estimates_from_its_throughput(monkeypatch):
+    from eal.experiments import sweep
+
+    now = [100.0]
+    monkeypatch.setattr(sweep.time, "monotonic", lambda: now[0])
+    lines: list[str] = []
+    clock = sweep._Clock(4, lines.append)
+    now[0] += 600.0  # two runs finish together after 10 minutes: 5 minutes a run
+    clock.finished("a")
+    clock.finished("b")
+    now[0] += 3 * 3600 + 5.4
+    clock.finished("c")
+    assert lines[:2] == ["sweep: 1/4 done (a), 0:10:00 elapsed, about 0:30:00 left",
+                         "sweep: 2/4 done (b), 0:10:00 elapsed, about 0:10:00 left"]
+    # 3 h 10 min 5.4 s for three runs: one more takes a third of it.
+    assert lines[2] == "sweep: 3/4 done (c), 3:10:05 elapsed, about 1:03:22 left"
 
 
 def test_shipped_sweep_files_expand():

@@ -127,7 +127,7 @@ def _sweep(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from eal.experiments.report import make_report
 
-    path = make_report(Path(args.dir), Path(args.out) if args.out else None,
+    path = make_report([Path(d) for d in args.dir], Path(args.out) if args.out else None,
                        repetitions=args.repetitions, seed=args.seed)
     print(path)
     return 0
@@ -243,17 +243,17 @@ def main(argv: list[str] | None = None) -> int:
                    help="a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
     w.set_defaults(handler=_sweep)
     r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
-                                      "of every finished run under DIR")
-    r.add_argument("dir")
-    r.add_argument("--out", default=None, help="default: DIR/report")
+                                      "of every finished run under DIR (several: pooled)")
+    r.add_argument("dir", nargs="+", help="a folder of runs, or the runs.csv of a report")
+    r.add_argument("--out", default=None, help="default: the first DIR/report")
     r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
     r.add_argument("--seed", type=int, default=0)
     r.set_defaults(handler=_report)
     e = sub.add_parser("repeat", help="the same runs executed twice (folders A and B): how far "
                                       "each configuration moves between executions against "
                                       "between seeds")
-    e.add_argument("a")
-    e.add_argument("b")
+    e.add_argument("a", help="a folder of runs, or the runs.csv of a report")
+    e.add_argument("b", help="the same, for the other execution")
     e.add_argument("--out", default=None, help="default: B/repeat")
     e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
     e.add_argument("--seed", type=int, default=0)

@@ -322,6 +322,9 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     and per score and setting. Returns the Markdown file's path."""
     from eal.experiments.report import find_runs, method_name
 
+    if not Path(root).is_dir():  # a report's runs.csv lacks what a run folder holds
+        raise InputError(f"diagnose: {str(root)!r} is not a folder of runs (diagnose reads "
+                         "each run's annotations and collections, not a report's table)")
     # find_runs names a replay run's agent "replay"; the rest are suite runs.
     runs = [r for r in find_runs(Path(root)) if not r.method.endswith(" / replay")]
     if not runs:

@@ -11,10 +11,14 @@ moves a result as far as another seed does, the outcome of a configuration is a 
 draw, and more seeds, houses or executions are the way to a tighter interval, not more
 care over one run.
 
-Outputs: ``repeat.csv`` (one row per configuration found in both folders, with its mAP50
-per round in each) and ``repeat.md`` (per round: the mean shift B - A with a bootstrap
-95 % interval, the execution noise, the seed-to-seed spread, and per method the mean
-final mAP50 of each execution).
+Either side may be a folder of runs or the ``runs.csv`` a report wrote of one (``eal
+report`` keeps every run's metrics there), so an execution whose run folders are gone can
+still be compared with a new one.
+
+Outputs: ``repeat.csv`` (one row per configuration found in both, with its mAP50 per round
+in each) and ``repeat.md`` (per round: the mean shift B - A with a bootstrap 95 % interval,
+the execution noise, the seed-to-seed spread, and per method the mean final mAP50 of each
+execution).
 """
 
 from __future__ import annotations
@@ -36,10 +40,6 @@ Key = tuple[str, str, int, int]
 """A run's configuration: (model, method, house, seed)."""
 
 
-def _key(run: RunRecord) -> Key:
-    return run.model, run.method, run.house, run.seed
-
-
 def pair_runs(runs_a: list[RunRecord], runs_b: list[RunRecord]
               ) -> list[tuple[RunRecord, RunRecord]]:
     """The runs of one configuration (model, method, house, seed) found in both lists, sorted
@@ -48,10 +48,10 @@ def pair_runs(runs_a: list[RunRecord], runs_b: list[RunRecord]
     def index(runs: list[RunRecord], name: str) -> dict[Key, RunRecord]:
         by_key: dict[Key, RunRecord] = {}
         for r in runs:
-            if _key(r) in by_key:
-                raise InputError(f"repeat: {name} holds {_key(r)} twice "
-                                 f"({by_key[_key(r)].path} and {r.path})")
-            by_key[_key(r)] = r
+            if r.key in by_key:
+                raise InputError(f"repeat: {name} holds {r.key} twice "
+                                 f"({by_key[r.key].path} and {r.path})")
+            by_key[r.key] = r
         return by_key
 
     a, b = index(runs_a, "A"), index(runs_b, "B")
@@ -112,8 +112,8 @@ def execution_noise(pairs: list[tuple[RunRecord, RunRecord]], round_index: int, 
         d[None, :], lambda x: x.mean(axis=-1), repetitions=repetitions, seed=seed)
     groups: dict[tuple, list[float]] = defaultdict(list)
     for (ra, rb), va, vb in zip(pairs, a, b, strict=True):
-        groups[("A", *_key(ra)[:3])].append(va)
-        groups[("B", *_key(rb)[:3])].append(vb)
+        groups[("A", *ra.key[:3])].append(va)
+        groups[("B", *rb.key[:3])].append(vb)
     execution_sd = float(np.std(d, ddof=1) / np.sqrt(2)) if d.size >= 2 else float("nan")
     return RoundNoise(k, int(d.size), int(np.sum(np.abs(d) < 1e-9)), shift, low, high,
                       float(np.mean(np.abs(d))), execution_sd, _seed_sd(groups))
@@ -122,18 +122,21 @@ def execution_noise(pairs: list[tuple[RunRecord, RunRecord]], round_index: int, 
 def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
                        repetitions: int = 10_000, seed: int = 0) -> Path:
     """Writes ``repeat.csv`` and ``repeat.md`` for the finished runs of ``dir_a`` and
-    ``dir_b`` (default folder: ``dir_b/repeat``); returns the Markdown file's path."""
+    ``dir_b`` (each a folder of runs or a report's ``runs.csv``; default folder:
+    ``dir_b/repeat``, or beside ``dir_b`` when it is a file); returns the Markdown file's
+    path."""
     pairs = pair_runs(find_runs(Path(dir_a)), find_runs(Path(dir_b)))
     if not pairs:
         raise InputError(f"repeat: no finished configuration is in both {str(dir_a)!r} "
                          f"and {str(dir_b)!r}")
-    out = Path(out) if out is not None else Path(dir_b) / "repeat"
+    b_folder = Path(dir_b) if Path(dir_b).is_dir() else Path(dir_b).parent
+    out = Path(out) if out is not None else b_folder / "repeat"
     out.mkdir(parents=True, exist_ok=True)
     n_rounds = min(min(len(a.rounds), len(b.rounds)) for a, b in pairs)
 
     rows = []
     for ra, rb in pairs:
-        row: dict = dict(zip(("model", "method", "house", "seed"), _key(ra), strict=True))
+        row: dict = dict(zip(("model", "method", "house", "seed"), ra.key, strict=True))
         for k in range(n_rounds):
             row[f"map50_round{k}_a"] = _num(ra.rounds[k]["map50"])
             row[f"map50_round{k}_b"] = _num(rb.rounds[k]["map50"])

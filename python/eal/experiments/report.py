@@ -8,8 +8,10 @@ round. Outputs: PNG figures, CSV files and a Markdown report that embeds them.
 
 from __future__ import annotations
 
+import csv
 import json
-from collections import defaultdict
+from collections import Counter, defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,12 +25,22 @@ from eal.experiments.aggregate import (
 )
 from eal.store import atomic_write_bytes, write_csv
 
-__all__ = ["RunRecord", "comparisons", "find_runs", "make_report"]
+__all__ = ["RUNS_TABLE", "RunRecord", "comparisons", "find_runs", "make_report",
+           "write_runs_table"]
+
+RUNS_TABLE = "runs.csv"
+"""The file name of a report's table of runs (:func:`write_runs_table`)."""
+
+ROUND_METRICS = ("map50", "object_annotations", "class_entropy_bits", "f1_annot")
+"""The per-round metrics a report reads, and so what ``runs.csv`` keeps of each round."""
 
 
 @dataclass(frozen=True)
 class RunRecord:
-    """One finished run: its method, house, seed and per-round metrics."""
+    """One finished run: its method, house, seed and per-round metrics.
+
+    ``path`` is the run's folder (for a run read from a ``runs.csv``, the folder it was
+    written from, which may be gone)."""
 
     path: Path
     method: str
@@ -37,13 +49,23 @@ class RunRecord:
     seed: int
     rounds: list[dict]
 
+    @property
+    def key(self) -> tuple[str, str, int, int]:
+        """The run's configuration: (model, method, house, seed)."""
+        return self.model, self.method, self.house, self.seed
+
 
 def find_runs(root: Path) -> list[RunRecord]:
-    """Every run directory below ``root`` (a folder with ``config.json`` and
-    ``metrics.json``)."""
+    """Every finished run of ``root``: the run folders below it (a folder with
+    ``config.json`` and ``metrics.json``; unfinished ones left out), or, when ``root`` is a
+    file, the runs of a ``runs.csv`` a report wrote (:func:`write_runs_table`). A folder's
+    own reports are not read: their runs are the folder's runs again."""
     root = Path(root)
+    if root.is_file():
+        return _read_runs_table(root)
     if not root.is_dir():
-        raise InputError(f"report: {str(root)!r} is not a folder")
+        raise InputError(f"report: {str(root)!r} is neither a folder of runs nor a "
+                         f"{RUNS_TABLE}")
     runs = []
     for metrics_path in sorted(root.rglob("metrics.json")):
         config_path = metrics_path.with_name("config.json")
@@ -69,6 +91,55 @@ def find_runs(root: Path) -> list[RunRecord]:
     return runs
 
 
+def write_runs_table(runs: Sequence[RunRecord], path: Path) -> None:
+    """Writes ``runs`` as a CSV table, one row per run and round: ``run`` (its folder),
+    ``model``, ``method``, ``house``, ``seed``, ``round`` and the metrics of
+    :data:`ROUND_METRICS` (empty where the run recorded none). Floats are written to full
+    precision, so :func:`find_runs` reads back the same values."""
+    rows = [{"run": str(r.path), "model": r.model, "method": r.method, "house": r.house,
+             "seed": r.seed, "round": k} | {m: metrics.get(m) for m in ROUND_METRICS}
+            for r in runs for k, metrics in enumerate(r.rounds)]
+    write_csv(Path(path), rows)
+
+
+def _read_runs_table(path: Path) -> list[RunRecord]:
+    """The runs of a table :func:`write_runs_table` wrote; a malformed table is an
+    :class:`InputError` naming its line."""
+    try:
+        return _parse_runs_table(path)
+    except (UnicodeDecodeError, csv.Error) as err:  # not text, or not CSV
+        raise InputError(f"report: {str(path)!r} is not a {RUNS_TABLE} of eal report "
+                         f"({err})") from err
+
+
+def _parse_runs_table(path: Path) -> list[RunRecord]:
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        needed = {"run", "model", "method", "house", "seed", "round", *ROUND_METRICS}
+        if reader.fieldnames is None or not needed <= set(reader.fieldnames):
+            raise InputError(f"report: {str(path)!r} is not a {RUNS_TABLE} of eal report "
+                             f"(its columns must include {sorted(needed)})")
+        by_run: dict[tuple[str, tuple], list[dict]] = defaultdict(list)
+        for line, row in enumerate(reader, start=2):
+            try:
+                key = (row["model"], row["method"], int(row["house"]), int(row["seed"]))
+                metrics = {"round": int(row["round"])} | {
+                    m: None if row[m] in ("", None) else float(row[m]) for m in ROUND_METRICS}
+            except (TypeError, ValueError) as err:
+                raise InputError(f"report: {str(path)!r} line {line}: {err}") from err
+            by_run[(row["run"], key)].append(metrics)
+    runs = []
+    for (run, (model, method, house, seed)), rounds in by_run.items():
+        rounds.sort(key=lambda m: m["round"])
+        if [m["round"] for m in rounds] != list(range(len(rounds))):
+            raise InputError(f"report: {str(path)!r}: run {run!r} does not list its rounds "
+                             f"0, 1, 2, ... once each")
+        runs.append(RunRecord(Path(run), method, model, house, seed, rounds))
+    if not runs:
+        raise InputError(f"report: {str(path)!r} lists no run")
+    return runs
+
+
 def _num(value) -> float:
     """A metric as a float; a missing one (JSON null: NaN when written) counts as 0."""
     return 0.0 if value is None else float(np.nan_to_num(float(value)))
@@ -87,14 +158,23 @@ def _fmt(point: float, low: float, high: float) -> str:
     return f"{point:.3f} [{low:.3f}, {high:.3f}]"
 
 
-def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_000,
-                seed: int = 0) -> Path:
-    """Writes the report of every finished run under ``root``; returns ``report.md``'s path."""
-    runs = find_runs(root)
+def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
+                repetitions: int = 50_000, seed: int = 0) -> Path:
+    """Writes the report of every finished run of ``root`` (a folder of runs or a
+    ``runs.csv``, or several of them pooled: e.g. two executions of one sweep); returns
+    ``report.md``'s path. Default ``out``: the first source's folder + ``/report``."""
+    sources = [Path(root)] if isinstance(root, str | Path) else [Path(s) for s in root]
+    if not sources:
+        raise InputError("report: no folder of runs given")
+    runs = [r for source in sources for r in find_runs(source)]
+    where = ", ".join(f"`{s}`" for s in sources)
     if not runs:
-        raise InputError(f"report: no finished run under {str(root)!r}")
-    out = Path(out) if out is not None else Path(root) / "report"
+        raise InputError(f"report: no finished run under {where}")
+    first = sources[0] if sources[0].is_dir() else sources[0].parent
+    out = Path(out) if out is not None else first / "report"
     out.mkdir(parents=True, exist_ok=True)
+    write_runs_table(runs, out / RUNS_TABLE)
+    repeats = Counter(r.key for r in runs)
     groups: dict[tuple[str, str], list[RunRecord]] = defaultdict(list)
     for r in runs:
         groups[(r.model, r.method)].append(r)
@@ -162,10 +242,18 @@ def make_report(root: Path, out: Path | None = None, *, repetitions: int = 50_00
             panels.append((title, _figure(mine, out / f"map50_comparison_{k}.png")))
     lines = [
         "# eal report", "",
-        f"{len(runs)} finished runs under `{root}`: "
+        f"{len(runs)} finished runs under {where}: "
         f"{len({r.house for r in runs})} houses, {len({r.seed for r in runs})} seeds, "
         f"{len(groups)} methods. IQM over runs pooled across houses and seeds, with stratified "
-        f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}).", "",
+        f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}). "
+        f"Every run's metrics per round: `{RUNS_TABLE}`.", "",
+        *([f"**Executions pooled:** {sum(n > 1 for n in repeats.values())} of "
+           f"{len(repeats)} configurations (model, method, house, seed) were run more than "
+           f"once (up to {max(repeats.values())} times) and each execution counts as a run. "
+           "Two executions of one seed share their start and are not independent draws, so "
+           "the intervals below are narrower than independent runs would give: read them as "
+           "a bound.", ""]
+          if max(repeats.values()) > 1 else []),
         *([f"**Too few runs for intervals:** some method has {fewest} run(s) of a house; the "
            "bootstrap resamples seeds within each house, so its intervals have no width, and "
            "probabilities of improvement of 0 or 1 from so few runs overstate the power.", ""]

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -141,13 +142,40 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
              f"{len(todo)} to run ({executor})")
     if todo:
         _pretrain_once([cfg for _, cfg in todo], progress)
-        if executor == "local":
-            _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), progress)
-        elif executor == "ray":
-            _ray(todo, address, progress)
-        else:
+        if executor not in ("local", "ray"):
             raise InputError(f"sweep: executor must be local or ray, got {executor!r}")
+        clock = _Clock(len(todo), progress)
+        if executor == "local":
+            _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), clock)
+        else:
+            _ray(todo, address, clock)
+        progress(f"sweep: {len(todo)} runs done in {_hms(clock.elapsed())}")
     return [out / name for name, _ in runs]
+
+
+def _hms(seconds: float) -> str:
+    minutes, secs = divmod(round(seconds), 60)
+    return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
+
+
+class _Clock:
+    """Says each finished run with the time since the sweep's runs started and an estimate
+    of what is left (the mean time per finished run so far, times the runs to go: runs
+    finish in parallel, so it is the sweep's throughput, not one run's time)."""
+
+    def __init__(self, total: int, progress: Callable[[str], None]) -> None:
+        self.total, self.progress, self.done = total, progress, 0
+        self.started = time.monotonic()
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
+
+    def finished(self, name: str) -> None:
+        self.done += 1
+        elapsed = self.elapsed()
+        left = elapsed / self.done * (self.total - self.done)
+        self.progress(f"sweep: {self.done}/{self.total} done ({name}), {_hms(elapsed)} "
+                      f"elapsed, about {_hms(left)} left")
 
 
 def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) -> None:
@@ -164,21 +192,19 @@ def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) ->
         get_backend(cfg.env).prepare(cfg, progress)
 
 
-def _local(todo: list[tuple[Path, RunConfig]], workers: int,
-           progress: Callable[[str], None]) -> None:
+def _local(todo: list[tuple[Path, RunConfig]], workers: int, clock: _Clock) -> None:
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # spawn: neither torch's threads nor an OpenGL context survive a fork.
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(_run_one, str(path), cfg): path for path, cfg in todo}
-        for done, future in enumerate(as_completed(futures), 1):
+        for future in as_completed(futures):
             future.result()
-            progress(f"sweep: {done}/{len(todo)} done ({futures[future].name})")
+            clock.finished(futures[future].name)
 
 
-def _ray(todo: list[tuple[Path, RunConfig]], address: str | None,
-         progress: Callable[[str], None]) -> None:
+def _ray(todo: list[tuple[Path, RunConfig]], address: str | None, clock: _Clock) -> None:
     try:
         import ray
     except ImportError as err:
@@ -190,12 +216,10 @@ def _ray(todo: list[tuple[Path, RunConfig]], address: str | None,
         gpus = 1 if ray.cluster_resources().get("GPU", 0) >= 1 else 0
         remote = ray.remote(num_gpus=gpus, num_cpus=1)(_run_one)
         pending = [remote.remote(str(path), cfg) for path, cfg in todo]
-        done = 0
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
-                done += 1
-                progress(f"sweep: {done}/{len(todo)} done ({Path(ray.get(ref)).name})")
+                clock.finished(Path(ray.get(ref)).name)
     finally:
         if started:
             ray.shutdown()
