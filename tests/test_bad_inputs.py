@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ Y = np.random.default_rng(1).random(20)
 E4 = np.zeros((0, 4))
 E0 = np.zeros(0, np.int64)
 R = [0.0, 0.0, 10.0, 10.0]
+SWEEP_CPU = str(Path(__file__).resolve().parents[1] / "configs" / "sweep-cpu.toml")
 SIM = np.eye(3, dtype=np.float32)
 F = eal.Forest.fit(X, Y, n_trees=2)
 WIDE = Z.copy()
@@ -170,6 +172,7 @@ CLI = [
     (["run", "--score", "magic"], "magic"),
     (["sweep", "--config", "/no/sweep.toml", "--out", "x"], "/no/sweep.toml"),
     (["report", "/no/folder"], "/no/folder"),
+    (["sweep", "--config", SWEEP_CPU, "--out", "never", "--seeds", "9"], "[9]"),
     (["diagnose", "/no/folder"], "/no/folder"),
     (["repeat", "/no/folder", "."], "/no/folder"),
     (["repeat", ".", ".", "--repetitions", "0"], "--repetitions"),

@@ -117,5 +117,14 @@ def test_shipped_sweep_files_expand():
     assert [cfg.score for _, cfg in scores[:5]] == ["discrepancy", "count", "entropy",
                                                    "random", "oracle"]
     assert blocks == sorted(blocks, key=lambda b: (b[0], [1000, 1001, 1002].index(b[1])))
+    # Run in parts, a seed at a time: each part is the file's runs of those seeds.
+    from eal.experiments.sweep import some_seeds
+
+    part = expand(some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), [2, 1]))
+    assert [cfg.seed for _, cfg in part] == [1] * 12 + [2] * 12
+    assert {name for name, _ in part} <= {name for name, _ in agents}
+    for seeds in ([3], [], [0, 7]):
+        with pytest.raises(eal.InputError, match="some of the file's seeds"):
+            some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), seeds)
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400

@@ -111,9 +111,11 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from eal.experiments.sweep import load_sweep, run_sweep
+    from eal.experiments.sweep import load_sweep, run_sweep, some_seeds
 
     spec = load_sweep(args.config, args.preset)
+    if args.seeds is not None:
+        spec = some_seeds(spec, args.seeds)
     if args.houses is not None:  # a ProcTHOR file for every run: the thor backend
         from dataclasses import replace
 
@@ -241,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--address", default=None, help="a Ray cluster (default: a local one)")
     w.add_argument("--houses", default=None, metavar="FILE",
                    help="a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
+    w.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="run only these of the file's seeds (a long sweep in parts)")
     w.set_defaults(handler=_sweep)
     r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
                                       "of every finished run under DIR (several: pooled)")

@@ -20,7 +20,7 @@ from pathlib import Path
 from eal.config import RUN_RECORD_KEYS, RunConfig, apply_settings, load_config, read_settings
 from eal.errors import InputError
 
-__all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep"]
+__all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "some_seeds"]
 
 _AXES = ("scores", "agents", "houses", "seeds", "models")
 
@@ -63,6 +63,18 @@ def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
         seeds=tuple(int(s) for s in axes.get("seeds", [base.seed])),
         models=tuple(axes.get("models", [base.detector.model])),
     )
+
+
+def some_seeds(spec: SweepSpec, seeds: list[int] | tuple[int, ...]) -> SweepSpec:
+    """``spec`` cut to some of its seeds (in the file's order), the other axes whole: a sweep
+    too long for one sitting runs a seed at a time, each part's runs kept by its report's
+    ``runs.csv`` and pooled later (``eal report A/runs.csv B``). A seed the file does not
+    list is an error: the part would not be a part of this sweep."""
+    unknown = [s for s in seeds if s not in spec.seeds]
+    if not seeds or unknown:
+        raise InputError(f"sweep: --seeds must be some of the file's seeds {list(spec.seeds)}, "
+                         f"got {list(seeds)}")
+    return replace(spec, seeds=tuple(s for s in spec.seeds if s in seeds))
 
 
 def config_hash(config: RunConfig) -> str:
