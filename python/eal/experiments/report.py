@@ -154,6 +154,10 @@ def _strata(runs: list[RunRecord], value) -> np.ndarray:
     return np.array([v[:n] for _, v in sorted(by_house.items())], np.float64)
 
 
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def _fmt(point: float, low: float, high: float) -> str:
     return f"{point:.3f} [{low:.3f}, {high:.3f}]"
 
@@ -243,8 +247,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     lines = [
         "# eal report", "",
         f"{len(runs)} finished runs under {where}: "
-        f"{len({r.house for r in runs})} houses, {len({r.seed for r in runs})} seeds, "
-        f"{len(groups)} methods. IQM over runs pooled across houses and seeds, with stratified "
+        f"{_count(len({r.house for r in runs}), 'house')}, "
+        f"{_count(len({r.seed for r in runs}), 'seed')}, {_count(len(groups), 'method')}. IQM over runs pooled across houses and seeds, with stratified "
         f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}). "
         f"Every run's metrics per round: `{RUNS_TABLE}`.", "",
         *([f"**Executions pooled:** {sum(n > 1 for n in repeats.values())} of "
