@@ -248,7 +248,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         "# eal report", "",
         f"{len(runs)} finished runs under {where}: "
         f"{_count(len({r.house for r in runs}), 'house')}, "
-        f"{_count(len({r.seed for r in runs}), 'seed')}, {_count(len(groups), 'method')}. IQM over runs pooled across houses and seeds, with stratified "
+        f"{_count(len({r.seed for r in runs}), 'seed')}, {_count(len(groups), 'method')}. "
+        "IQM over runs pooled across houses and seeds, with stratified "
         f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}). "
         f"Every run's metrics per round: `{RUNS_TABLE}`.", "",
         *([f"**Executions pooled:** {sum(n > 1 for n in repeats.values())} of "
