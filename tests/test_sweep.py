@@ -37,6 +37,8 @@ def test_expand_and_bad_sweeps(tmp_path, sweep_file):
     for workers in (-1, 0, 1.5):
         with pytest.raises(eal.InputError, match="workers must be an int >= 1"):
             run_sweep(spec, tmp_path / "never", workers=workers)
+    with pytest.raises(eal.InputError, match="executor must be local or ray"):
+        run_sweep(spec, tmp_path / "never", executor="slurm")
     assert not (tmp_path / "never").exists()
     assert {cfg.score for _, cfg in runs} == {"discrepancy", "random"}
     bad = tmp_path / "bad.json"

@@ -140,6 +140,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise InputError(f"sweep: workers must be an int >= 1, got {workers!r}")
+    if executor not in ("local", "ray"):  # before any pretraining, not after it
+        raise InputError(f"sweep: executor must be local or ray, got {executor!r}")
     from eal.backends import get_backend
 
     runs = expand(spec)
@@ -154,8 +156,6 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
              f"{len(todo)} to run ({executor})")
     if todo:
         _pretrain_once([cfg for _, cfg in todo], progress)
-        if executor not in ("local", "ray"):
-            raise InputError(f"sweep: executor must be local or ray, got {executor!r}")
         clock = _Clock(len(todo), progress)
         if executor == "local":
             _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), clock)
