@@ -231,7 +231,7 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
         (["run", "--resume", "/nonexistent/run"], "holds no run"),
         (["run", "--config", "/nonexistent.toml"], "does not exist"),
         (["run", "--score", "magic"], "score must be one of"),
-        (["report", "/nonexistent/dir"], "is not a folder"),
+        (["report", "/nonexistent/dir"], "is neither a folder of runs nor a runs.csv"),
         (["sweep", "--config", "/nonexistent.toml", "--out", "/tmp/x"], "does not exist"),
     ],
 )
