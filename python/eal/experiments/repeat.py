@@ -31,14 +31,10 @@ import numpy as np
 
 from eal.errors import InputError
 from eal.experiments.aggregate import stratified_bootstrap_ci
-from eal.experiments.report import RunRecord, _num, find_runs, method_name
+from eal.experiments.report import Key, RunRecord, _num, find_runs, method_name, source_folder
 from eal.store import atomic_write_bytes, write_csv
 
 __all__ = ["RoundNoise", "execution_noise", "make_repeat_report", "pair_runs"]
-
-Key = tuple[str, str, int, int]
-"""A run's configuration: (model, method, house, seed)."""
-
 
 def pair_runs(runs_a: list[RunRecord], runs_b: list[RunRecord]
               ) -> list[tuple[RunRecord, RunRecord]]:
@@ -129,8 +125,7 @@ def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
     if not pairs:
         raise InputError(f"repeat: no finished configuration is in both {str(dir_a)!r} "
                          f"and {str(dir_b)!r}")
-    b_folder = Path(dir_b) if Path(dir_b).is_dir() else Path(dir_b).parent
-    out = Path(out) if out is not None else b_folder / "repeat"
+    out = Path(out) if out is not None else source_folder(dir_b) / "repeat"
     out.mkdir(parents=True, exist_ok=True)
     n_rounds = min(min(len(a.rounds), len(b.rounds)) for a, b in pairs)
 

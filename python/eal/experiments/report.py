@@ -25,14 +25,17 @@ from eal.experiments.aggregate import (
 )
 from eal.store import atomic_write_bytes, write_csv
 
-__all__ = ["RUNS_TABLE", "RunRecord", "comparisons", "find_runs", "make_report",
-           "write_runs_table"]
+__all__ = ["RUNS_TABLE", "Key", "RunRecord", "comparisons", "find_runs", "make_report",
+           "source_folder", "write_runs_table"]
 
 RUNS_TABLE = "runs.csv"
 """The file name of a report's table of runs (:func:`write_runs_table`)."""
 
 ROUND_METRICS = ("map50", "object_annotations", "class_entropy_bits", "f1_annot")
 """The per-round metrics a report reads, and so what ``runs.csv`` keeps of each round."""
+
+Key = tuple[str, str, int, int]
+"""A run's configuration: (model, method, house, seed)."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ class RunRecord:
     rounds: list[dict]
 
     @property
-    def key(self) -> tuple[str, str, int, int]:
+    def key(self) -> Key:
         """The run's configuration: (model, method, house, seed)."""
         return self.model, self.method, self.house, self.seed
 
@@ -89,6 +92,13 @@ def find_runs(root: Path) -> list[RunRecord]:
             raise InputError(f"report: {str(metrics_path.parent)!r} is not an eal run "
                              f"(config.json or metrics.json lacks {err})") from err
     return runs
+
+
+def source_folder(source: Path) -> Path:
+    """The folder of a source of runs: the folder itself, or the one holding a
+    ``runs.csv`` (where a report or a comparison of it goes by default)."""
+    source = Path(source)
+    return source if source.is_dir() else source.parent
 
 
 def write_runs_table(runs: Sequence[RunRecord], path: Path) -> None:
@@ -174,8 +184,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     where = ", ".join(f"`{s}`" for s in sources)
     if not runs:
         raise InputError(f"report: no finished run under {where}")
-    first = sources[0] if sources[0].is_dir() else sources[0].parent
-    out = Path(out) if out is not None else first / "report"
+    out = Path(out) if out is not None else source_folder(sources[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
     write_runs_table(runs, out / RUNS_TABLE)
     repeats = Counter(r.key for r in runs)
