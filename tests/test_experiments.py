@@ -260,3 +260,14 @@ def test_a_broken_runs_table_is_an_input_error(tmp_path):
         find_runs(bad)
     with pytest.raises(eal.InputError, match="neither a folder"):
         find_runs(tmp_path / "missing")
+
+
+def test_a_runs_empty_metric_reads_as_zero(tmp_path):
+    from eal.experiments.report import RunRecord
+
+    run = RunRecord(tmp_path, "random / adaptive", "yolov5nu", 1000, 0,
+                    [{"map50": 0.25, "f1_annot": None}, {"map50": float("nan"), "f1_annot": 0.5}])
+    assert run.metric(0, "map50") == 0.25 and run.metric(-1, "f1_annot") == 0.5
+    assert run.metric(1, "map50") == 0.0 and run.metric(0, "f1_annot") == 0.0
+    with pytest.raises(KeyError):  # a metric the run never recorded is not a silent 0
+        run.metric(0, "class_entropy_bits")

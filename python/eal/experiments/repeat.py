@@ -31,7 +31,7 @@ import numpy as np
 
 from eal.errors import InputError
 from eal.experiments.aggregate import stratified_bootstrap_ci
-from eal.experiments.report import Key, RunRecord, _num, find_runs, method_name, source_folder
+from eal.experiments.report import Key, RunRecord, find_runs, method_name, source_folder
 from eal.store import atomic_write_bytes, write_csv
 
 __all__ = ["RoundNoise", "execution_noise", "make_repeat_report", "pair_runs"]
@@ -101,8 +101,8 @@ def execution_noise(pairs: list[tuple[RunRecord, RunRecord]], round_index: int, 
     k = round_index + n_rounds if round_index < 0 else round_index
     if not 0 <= k < n_rounds:
         raise InputError(f"repeat: round {round_index} is not in runs of {n_rounds} rounds")
-    a = np.array([_num(ra.rounds[k]["map50"]) for ra, _ in pairs])
-    b = np.array([_num(rb.rounds[k]["map50"]) for _, rb in pairs])
+    a = np.array([ra.metric(k, "map50") for ra, _ in pairs])
+    b = np.array([rb.metric(k, "map50") for _, rb in pairs])
     d = b - a
     shift, low, high = stratified_bootstrap_ci(
         d[None, :], lambda x: x.mean(axis=-1), repetitions=repetitions, seed=seed)
@@ -133,8 +133,8 @@ def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
     for ra, rb in pairs:
         row: dict = dict(zip(("model", "method", "house", "seed"), ra.key, strict=True))
         for k in range(n_rounds):
-            row[f"map50_round{k}_a"] = _num(ra.rounds[k]["map50"])
-            row[f"map50_round{k}_b"] = _num(rb.rounds[k]["map50"])
+            row[f"map50_round{k}_a"] = ra.metric(k, "map50")
+            row[f"map50_round{k}_b"] = rb.metric(k, "map50")
         row["final_difference"] = row[f"map50_round{n_rounds - 1}_b"] \
             - row[f"map50_round{n_rounds - 1}_a"]
         rows.append(row)

@@ -57,6 +57,12 @@ class RunRecord:
         """The run's configuration: (model, method, house, seed)."""
         return self.model, self.method, self.house, self.seed
 
+    def metric(self, round_index: int, name: str) -> float:
+        """Metric ``name`` of round ``round_index`` as a float; an empty one (JSON null, or
+        NaN) counts as 0."""
+        value = self.rounds[round_index][name]
+        return 0.0 if value is None else float(np.nan_to_num(float(value)))
+
 
 def find_runs(root: Path) -> list[RunRecord]:
     """Every finished run of ``root``: the run folders below it (a folder with
@@ -150,11 +156,6 @@ def _parse_runs_table(path: Path) -> list[RunRecord]:
     return runs
 
 
-def _num(value) -> float:
-    """A metric as a float; a missing one (JSON null: NaN when written) counts as 0."""
-    return 0.0 if value is None else float(np.nan_to_num(float(value)))
-
-
 def _strata(runs: list[RunRecord], value) -> np.ndarray:
     """(n_houses, n_seeds) of ``value(run)``; houses with more seeds are cut to the fewest."""
     by_house: dict[int, list[float]] = defaultdict(list)
@@ -197,7 +198,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     for (model, method), members in sorted(groups.items()):
         points = []
         for k in range(n_rounds):
-            s = _strata(members, lambda r, k=k: _num(r.rounds[k]["map50"]))
+            s = _strata(members, lambda r, k=k: r.metric(k, "map50"))
             p, lo, hi = stratified_bootstrap_ci(s, repetitions=repetitions, seed=seed)
             points.append((p, lo, hi))
             curve_rows.append({"model": model, "method": method, "round": k, "iqm_map50": p,
@@ -208,10 +209,11 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     table_rows = []
     for (model, method), members in sorted(groups.items()):
         def per_round_objects(r):
-            return float(np.mean([_num(m["object_annotations"]) for m in r.rounds[1:]] or [0.0]))
+            return float(np.mean([r.metric(k, "object_annotations")
+                                  for k in range(1, len(r.rounds))] or [0.0]))
 
         def final_entropy(r):
-            return _num(r.rounds[-1]["class_entropy_bits"])
+            return r.metric(-1, "class_entropy_bits")
 
         def early_f1(r):
             values = [m["f1_annot"] for m in r.rounds[1:4] if m.get("f1_annot") is not None]
@@ -230,7 +232,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     keys = sorted(groups)
 
     def final_map50(r: RunRecord) -> float:
-        return _num(r.rounds[n_rounds - 1]["map50"])
+        return r.metric(n_rounds - 1, "map50")
 
     for a in keys:
         for b in keys:
