@@ -271,3 +271,20 @@ def test_a_runs_empty_metric_reads_as_zero(tmp_path):
     assert run.metric(1, "map50") == 0.0 and run.metric(0, "f1_annot") == 0.0
     with pytest.raises(KeyError):  # a metric the run never recorded is not a silent 0
         run.metric(0, "class_entropy_bits")
+
+
+def test_a_run_given_twice_counts_once(tmp_path):
+    for seed in (0, 1):
+        _fake_run(tmp_path / "runs", "random", 1000, seed, 0.4)
+    table = make_report(tmp_path / "runs", tmp_path / "first", repetitions=100).parent / "runs.csv"
+    # The folder and the table written from it: 2 runs, not 2 executions of each.
+    text = make_report([tmp_path / "runs", table], tmp_path / "both", repetitions=100).read_text()
+    assert text.startswith("# eal report\n\n2 finished runs") and "Executions pooled" not in text
+    assert "**Read twice:** 2 runs given more than once" in text
+    # The folder's run executed again after the table was written: which one is meant?
+    metrics = tmp_path / "runs" / "random-adaptive-h1000-s0" / "metrics.json"
+    rounds = json.loads(metrics.read_text())["rounds"]
+    rounds[-1]["map50"] = 0.9
+    metrics.write_text(json.dumps({"rounds": rounds}))
+    with pytest.raises(eal.InputError, match="given twice with different metrics"):
+        make_report([table, tmp_path / "runs"], tmp_path / "again", repetitions=100)

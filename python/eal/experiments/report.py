@@ -25,8 +25,8 @@ from eal.experiments.aggregate import (
 )
 from eal.store import atomic_write_bytes, write_csv
 
-__all__ = ["RUNS_TABLE", "Key", "RunRecord", "comparisons", "find_runs", "make_report",
-           "source_folder", "write_runs_table"]
+__all__ = ["RUNS_TABLE", "Key", "RunRecord", "comparisons", "distinct_runs", "find_runs",
+           "make_report", "source_folder", "write_runs_table"]
 
 RUNS_TABLE = "runs.csv"
 """The file name of a report's table of runs (:func:`write_runs_table`)."""
@@ -156,6 +156,28 @@ def _parse_runs_table(path: Path) -> list[RunRecord]:
     return runs
 
 
+def distinct_runs(runs: Sequence[RunRecord]) -> tuple[list[RunRecord], int]:
+    """``runs`` with each run folder kept once, and how many were dropped: the same folder
+    and configuration read twice (e.g. a folder and its report's ``runs.csv``) is one run, not
+    two executions. Read twice with other metrics (a table written before the folder's run
+    was executed again), it is an :class:`InputError`: which one is meant cannot be told."""
+    kept: dict[tuple[Path, Key], RunRecord] = {}
+    for r in runs:
+        seen = kept.setdefault((Path(r.path).resolve(), r.key), r)
+        if seen is not r and _round_metrics(seen) != _round_metrics(r):
+            raise InputError(f"report: run {str(r.path)!r} is given twice with different "
+                             "metrics (a runs.csv written before it was executed again?); "
+                             "give one of them")
+    return list(kept.values()), len(runs) - len(kept)
+
+
+def _round_metrics(run: RunRecord) -> list[tuple]:
+    """What a ``runs.csv`` keeps of ``run``, with an empty metric (absent, null, NaN) as None."""
+    def kept(value):
+        return None if value is None or value != value else float(value)  # NaN != NaN
+    return [tuple(kept(m.get(name)) for name in ROUND_METRICS) for m in run.rounds]
+
+
 def _strata(runs: list[RunRecord], value) -> np.ndarray:
     """(n_houses, n_seeds) of ``value(run)``; houses with more seeds are cut to the fewest."""
     by_house: dict[int, list[float]] = defaultdict(list)
@@ -181,7 +203,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     sources = [Path(root)] if isinstance(root, str | Path) else [Path(s) for s in root]
     if not sources:
         raise InputError("report: no folder of runs given")
-    runs = [r for source in sources for r in find_runs(source)]
+    runs, read_twice = distinct_runs([r for source in sources for r in find_runs(source)])
     where = ", ".join(f"`{s}`" for s in sources)
     if not runs:
         raise InputError(f"report: no finished run under {where}")
@@ -263,6 +285,9 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         "IQM over runs pooled across houses and seeds, with stratified "
         f"bootstrap 95 % intervals ({repetitions} repetitions, seed {seed}). "
         f"Every run's metrics per round: `{RUNS_TABLE}`.", "",
+        *([f"**Read twice:** {_count(read_twice, 'run')} given more than once (a folder "
+           "and a runs.csv written from it, or one folder twice) counted once.", ""]
+          if read_twice else []),
         *([f"**Executions pooled:** {sum(n > 1 for n in repeats.values())} of "
            f"{len(repeats)} configurations (model, method, house, seed) were run more than "
            f"once (up to {max(repeats.values())} times) and each execution counts as a run. "
