@@ -103,6 +103,32 @@ def test_the_sweeps_clock_estimates_from_its_throughput(monkeypatch):
     assert lines[2] == "sweep: 3/4 done (c), 3:10:05 elapsed, about 1:03:22 left"
 
 
+def test_the_sweeps_clock_weighs_resumed_runs_by_their_rounds_left(tmp_path, sweep_file,
+                                                                  monkeypatch):
+    from dataclasses import replace
+
+    from eal.experiments import sweep
+
+    (name, cfg), = expand(load_sweep(sweep_file))[:1]
+    cfg = replace(cfg, rounds=4)
+    run_dir = tmp_path / name
+    assert sweep._work_left(run_dir, cfg) == 1.0  # nothing there: a whole run
+    (run_dir / "state").mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict()))
+    for r in range(4):  # rounds 0-3 checkpointed: one retrain round of four left
+        (run_dir / "state" / f"round_{r:02d}.json").write_text("{}")
+    assert sweep._work_left(run_dir, cfg) == 0.25
+    assert sweep._work_left(run_dir, replace(cfg, seed=9)) == 1.0  # another run's folder
+
+    now = [0.0]
+    monkeypatch.setattr(sweep.time, "monotonic", lambda: now[0])
+    lines: list[str] = []
+    clock = sweep._Clock(3, lines.append, {"resumed": 0.25})
+    now[0] += 150.0  # a quarter of a run in 2.5 minutes: 10 minutes a whole run
+    clock.finished("resumed")
+    assert lines == ["sweep: 1/3 done (resumed), 0:02:30 elapsed, about 0:20:00 left"]
+
+
 def test_shipped_sweep_files_expand():
     from pathlib import Path
 

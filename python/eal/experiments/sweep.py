@@ -156,7 +156,8 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
              f"{len(todo)} to run ({executor})")
     if todo:
         _pretrain_once([cfg for _, cfg in todo], progress)
-        clock = _Clock(len(todo), progress)
+        clock = _Clock(len(todo), progress,
+                       {path.name: _work_left(path, cfg) for path, cfg in todo})
         if executor == "local":
             _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), clock)
         else:
@@ -172,11 +173,18 @@ def _hms(seconds: float) -> str:
 
 class _Clock:
     """Says each finished run with the time since the sweep's runs started and an estimate
-    of what is left (the mean time per finished run so far, times the runs to go: runs
-    finish in parallel, so it is the sweep's throughput, not one run's time)."""
+    of what is left: the time per unit of work finished so far, times the work to go (runs
+    finish in parallel, so it is the sweep's throughput, not one run's time). A run's work is
+    the share of its retrain rounds still to do when the sweep started (``work``, by run
+    name; 1 when not given): a run resumed in its last round counts little, so an
+    interrupted sweep's first finishes do not make the estimate short."""
 
-    def __init__(self, total: int, progress: Callable[[str], None]) -> None:
+    def __init__(self, total: int, progress: Callable[[str], None],
+                 work: dict[str, float] | None = None) -> None:
         self.total, self.progress, self.done = total, progress, 0
+        self.work = work or {}
+        self.work_total = sum(self.work.values()) + (total - len(self.work))
+        self.work_done = 0.0
         self.started = time.monotonic()
 
     def elapsed(self) -> float:
@@ -184,10 +192,21 @@ class _Clock:
 
     def finished(self, name: str) -> None:
         self.done += 1
+        self.work_done += self.work.get(name, 1.0)
         elapsed = self.elapsed()
-        left = elapsed / self.done * (self.total - self.done)
+        left = elapsed / max(self.work_done, 1e-9) * max(self.work_total - self.work_done, 0.0)
         self.progress(f"sweep: {self.done}/{self.total} done ({name}), {_hms(elapsed)} "
                       f"elapsed, about {_hms(left)} left")
+
+
+def _work_left(out: Path, config: RunConfig) -> float:
+    """The share of a run's retrain rounds (1..R) without a checkpoint under ``out``: 1 for a
+    run that starts afresh, about 1/R for one resumed in its last round. At least a small
+    share: a run with every round checkpointed still writes its metrics."""
+    if not _holds(out, config) or config.rounds < 1:
+        return 1.0
+    done = sum(1 for f in (out / "state").glob("round_*.json") if f.stem != "round_00")
+    return max(config.rounds - done, 0.1) / config.rounds
 
 
 def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) -> None:
