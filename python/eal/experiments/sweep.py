@@ -122,11 +122,17 @@ def is_finished(out: Path, config: RunConfig) -> bool:
     return _holds(out, config) and len(metrics.get("rounds", [])) == config.rounds + 1
 
 
+def _checkpoint_files(out: Path, config: RunConfig) -> list[Path]:
+    """The round checkpoints under ``out`` when it holds ``config``'s run; none otherwise (a
+    folder of another configuration is started afresh, not resumed)."""
+    return list((out / "state").glob("round_*.json")) if _holds(out, config) else []
+
+
 def _run_one(out: str, config: RunConfig) -> str:
     from eal.run import run
 
     path = Path(out)
-    started = any((path / "state").glob("round_*.json")) and _holds(path, config)
+    started = bool(_checkpoint_files(path, config))
     # A folder the sweep names by the run's settings belongs to that run: a start afresh
     # (nothing finished, or another configuration) replaces what a cut-off attempt left.
     run(config, path, progress=lambda line: None, resume=started, overwrite=not started)
@@ -203,9 +209,9 @@ def _work_left(out: Path, config: RunConfig) -> float:
     """The share of a run's retrain rounds (1..R) without a checkpoint under ``out``: 1 for a
     run that starts afresh, about 1/R for one resumed in its last round. At least a small
     share: a run with every round checkpointed still writes its metrics."""
-    if not _holds(out, config) or config.rounds < 1:
+    if config.rounds < 1:
         return 1.0
-    done = sum(1 for f in (out / "state").glob("round_*.json") if f.stem != "round_00")
+    done = sum(1 for f in _checkpoint_files(out, config) if f.stem != "round_00")
     return max(config.rounds - done, 0.1) / config.rounds
 
 
