@@ -28,7 +28,7 @@ def shipped_detector(config, workdir: Path):
     from eal.pretraining import SHIPPED_DIR
 
     det = Detector(config, suite_class_names(), Path(workdir))
-    det.initial_weights = next(SHIPPED_DIR.glob("*.pt"))
+    det.initial_weights = next(SHIPPED_DIR.glob("*.safetensors"))
     return det
 
 

@@ -34,7 +34,7 @@ def main() -> None:
     from eal.evaluation import evaluate
     from eal.pretraining import SHIPPED_DIR
 
-    weights = Path(args.weights) if args.weights else next(SHIPPED_DIR.glob("*.pt"))
+    weights = Path(args.weights) if args.weights else next(SHIPPED_DIR.glob("*.safetensors"))
     result: dict = {"weights": str(weights), "frames_per_house": args.frames, "nms": {}}
     for nms in (0.45, 0.7):
         config = replace(QUICK_DETECTOR, nms_iou=nms)

@@ -20,7 +20,8 @@ pytest.importorskip("ultralytics")
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [({"image_size": 100}, "multiple of 32"), ({"conf": 1.5}, "conf"),
-     ({"model": "yolov5nu"}, "yaml name or a .pt"), ({"model": "/none/w.pt"}, "does not exist"),
+     ({"model": "yolov5nu"}, "yaml name or a weights file"),
+     ({"model": "/none/w.pt"}, "does not exist"),
      ({"retrain_epochs": 0}, "retrain_epochs")],
 )
 def test_bad_detector_config(kwargs, message):
@@ -133,7 +134,7 @@ def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monk
     calls = []
 
     def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64, freeze=0):
-        calls.append((Path(init), lr, epochs))
+        calls.append((Path(init.path), lr, epochs))
         return detector.initial_weights
 
     monkeypatch.setattr(detector, "_train", fake_train)
@@ -153,7 +154,7 @@ def test_loading_weights_of_another_class_count_is_an_error(detector, tmp_path):
     with pytest.raises(eal.InputError, match="has 3 classes, the run has 2"):
         other.load(detector.initial_weights)
     with pytest.raises(eal.InputError, match="does not exist"):
-        other.load(tmp_path / "missing.pt")
+        other.load(tmp_path / "missing.safetensors")
 
 
 @pytest.mark.slow
@@ -217,42 +218,8 @@ def test_training_skips_ultralytics_validation_and_runs_channels_last(tmp_path, 
     frames = [np.full((64, 64, 3), 90, np.uint8)] * 2
     truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 2
     weights = det.retrain(write_yolo_dataset(tmp_path / "ds", frames, truths, ["a", "b"]), "r")
-    assert weights.name == "last.pt" and weights.exists()
+    assert weights.name == "last.safetensors" and weights.exists()
     assert layouts and all(layouts)
-
-
-class _RunsCode:
-    """Pickles as a call of ``os.system``: what a crafted weights file does."""
-
-    def __init__(self, marker: Path) -> None:
-        self.marker = marker
-
-    def __reduce__(self):
-        import os
-
-        return os.system, (f"touch {self.marker}",)
-
-
-def test_a_crafted_weights_file_never_runs(tmp_path):
-    import torch
-
-    from eal.detector import check_weights_file
-
-    marker = tmp_path / "ran"
-    crafted = tmp_path / "crafted.pt"
-    torch.save({"model": _RunsCode(marker)}, crafted)
-    det = Detector(DetectorConfig(image_size=64), ["a", "b"], tmp_path / "work")
-    with pytest.raises(eal.InputError, match="system"):
-        det.load(crafted)
-    with pytest.raises(eal.InputError, match="system"):
-        det._train(crafted, tmp_path / "data.yaml", 1, 0.01, "t")
-    assert not marker.exists()
-    not_torch = tmp_path / "photo.pt"
-    not_torch.write_bytes(b"\x89PNG not a checkpoint")
-    with pytest.raises(eal.InputError, match="not a readable torch checkpoint"):
-        check_weights_file(not_torch)
-    # The shipped weights (layers and tensors only) pass.
-    check_weights_file(Path(eal.__file__).parent / "weights" / "quick-yolov5nu-320.pt")
 
 
 def test_devices_resolve_or_fall_back_with_a_note(monkeypatch):

@@ -203,9 +203,12 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
     assert [r["round"] for r in metrics["rounds"]] == [0, 1, 2]
     assert metrics["rounds"][-1]["annotated_frames"] == 4
     for name in ("config.json", "metrics.csv", "plots/map50.png", "plots/house_map.png",
-                 "weights/round_00.pt", "weights/round_02.pt", "annotations/data.yaml",
-                 "selections/round_02.json"):
+                 "weights/round_00.safetensors", "weights/round_02.safetensors",
+                 "annotations/data.yaml", "selections/round_02.json"):
         assert (out / name).exists(), name
+    card = json.loads((out / "weights" / "round_02.json").read_text())
+    assert card["adaptation"]["interpolation_alpha"] == 1.0 and card["annotated_frames"] == 4
+    assert card["retrained_weights"] is None  # alpha 1: the retrained weights are the adapted
     saved = json.loads((out / "config.json").read_text())
     assert saved["score"] == "entropy" and saved["detector"]["image_size"] == 160
     assert main(["run", "--config", str(path), "--out", str(out), "--agent", "nope"]) == 2
@@ -287,7 +290,7 @@ class SavingFakeDetector(FakeDetector):
 
     def retrain(self, data_yaml, tag):
         super().retrain(data_yaml, tag)
-        self.weights = self.folder / f"{tag}.pt"
+        self.weights = self.folder / f"{tag}.safetensors"
         self.weights.parent.mkdir(parents=True, exist_ok=True)
         self.weights.write_text(str(self.version))
 
@@ -339,7 +342,7 @@ def test_checkpoints_are_ordered_by_round_number_not_as_text(tmp_path, resnet_fi
     for r in (99, 100):  # as text, "round_100" sorts before "round_99"
         (tmp_path / "run" / "state" / f"round_{r:02d}.json").write_text(
             json.dumps({**state, "round": r}))
-        (tmp_path / "run" / "weights" / f"round_{r:02d}.pt").write_text("1")
+        (tmp_path / "run" / "weights" / f"round_{r:02d}.safetensors").write_text("1")
     assert [r for r, _ in loop._checkpoints()][:2] == [100, 99]
 
 

@@ -34,7 +34,7 @@ def cache(tmp_path, monkeypatch):
 def _ship(folder: Path, result, **card_changes) -> None:
     """Places a pretrain result in ``folder`` as shipped weights, its card edited."""
     folder.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(result.weights, folder / "tiny.pt")
+    shutil.copyfile(result.weights, folder / "tiny.safetensors")
     (folder / "tiny.json").write_text(json.dumps({**result.card, **card_changes}))
 
 
@@ -53,7 +53,7 @@ def test_pretrain_writes_weights_and_a_complete_card(cache, tmp_path):
     assert card["sha256"] == file_sha256(result.weights)
     assert [e["epoch"] for e in card["epochs"]] == [1]
     assert any("epoch 1/1" in line and "left" in line for line in lines)  # progress
-    assert (tmp_path / "out" / "initial.pt").exists()
+    assert (tmp_path / "out" / "initial.safetensors").exists()
     assert json.loads((tmp_path / "out" / "card.json").read_text()) == json.loads(
         result.card_path.read_text())
     # A second call reuses the cached weights: no training, the same file.
@@ -109,8 +109,8 @@ def test_an_interrupted_pretraining_resumes_from_its_last_epoch(cache):
     with pytest.raises(Stop):
         eal.pretrain(config, evaluate=False, progress=stop_at_epoch_2)
     folder = next((cache / "detectors").iterdir())
-    assert (folder / "train" / "weights" / "last.pt").exists()
-    assert not (folder / "initial.pt").exists()
+    assert (folder / "train" / "weights" / "last.safetensors").exists()
+    assert not (folder / "initial.safetensors").exists()
     lines: list[str] = []
     result = eal.pretrain(config, evaluate=False, progress=lines.append)
     assert any("resuming" in line for line in lines)
@@ -126,21 +126,21 @@ def test_eal_pretrain_cli_and_its_weights_run(cache, tmp_path, capsys):
     assert main(["pretrain", "--houses", "1", "--frames", "3", "--epochs", "1",
                  "--image-size", "64", "--batch", "4", "--eval-frames", "2",
                  "--out", str(out)]) == 0
-    assert (out / "initial.pt").exists() and (out / "card.json").exists()
+    assert (out / "initial.safetensors").exists() and (out / "card.json").exists()
     assert "card:" in capsys.readouterr().out
     config = {"rounds": 1, "steps": 4, "annotations": 1, "eval_frames": 2, "forest_trees": 3,
               "detector": {"image_size": 64, "retrain_epochs": 1, "batch": 4}}
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps(config))
     run_dir = tmp_path / "run"
-    assert main(["run", "--config", str(path), "--model", str(out / "initial.pt"),
+    assert main(["run", "--config", str(path), "--model", str(out / "initial.safetensors"),
                  "--out", str(run_dir)]) == 0
     saved = json.loads((run_dir / "config.json").read_text())
-    assert saved["detector"]["model"] == str(out / "initial.pt")
+    assert saved["detector"]["model"] == str(out / "initial.safetensors")
     # An eal pretrain output is the initial detector as it is: not pretrained again.
     assert saved["initial_detector"]["source"] == "given"
-    first = (run_dir / "weights" / "round_00.pt").read_bytes()
-    assert first == (out / "initial.pt").read_bytes()
+    first = (run_dir / "weights" / "round_00.safetensors").read_bytes()
+    assert first == (out / "initial.safetensors").read_bytes()
 
 
 @pytest.mark.parametrize(
@@ -164,8 +164,7 @@ def test_eal_pretrain_bad_options_exit_2(argv, message, capsys, cache):
 
 
 def test_the_pretraining_mosaic_reaches_ultralytics_and_the_key(cache, tmp_path, monkeypatch):
-    from ultralytics import YOLO
-
+    import eal.detector.model as model_module
     from eal.detector import Detector
 
     names = ["a", "b"]
@@ -177,11 +176,11 @@ def test_the_pretraining_mosaic_reaches_ultralytics_and_the_key(cache, tmp_path,
     class Stop(Exception):
         pass
 
-    def train(self, **kwargs):
-        seen.update(kwargs)
+    def train(**kwargs):
+        seen.update(kwargs["args"])  # what ultralytics' trainer is given
         raise Stop
 
-    monkeypatch.setattr(YOLO, "train", train)
+    monkeypatch.setattr(model_module, "train", train)
     det = Detector(replace(TINY, pretrain_mosaic=0.25), names, tmp_path / "work")
     with pytest.raises(Stop):
         det.pretrain(lambda root: tmp_path / "data.yaml")

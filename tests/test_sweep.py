@@ -156,3 +156,27 @@ def test_shipped_sweep_files_expand():
             some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), seeds)
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400
+
+
+def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
+    """A setting added to eal (the adaptation's interpolation) at its default names and
+    resumes a run as before it existed; set otherwise, it is another run."""
+    import hashlib
+    from dataclasses import replace
+
+    from eal.config import load_config
+    from eal.experiments.sweep import config_hash
+    from eal.run import STARTED_CONFIG, check_same_config
+
+    config = load_config("quick")
+    before = config.to_dict()
+    del before["detector"]["retrain_interpolation"]
+    digest = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:10]
+    assert config_hash(config) == digest
+    (tmp_path / STARTED_CONFIG).parent.mkdir(parents=True, exist_ok=True)
+    (tmp_path / STARTED_CONFIG).write_text(json.dumps(before))
+    check_same_config(tmp_path, config)
+    other = replace(config, detector=replace(config.detector, retrain_interpolation=0.5))
+    assert config_hash(other) != digest
+    with pytest.raises(eal.InputError, match="retrain_interpolation"):
+        check_same_config(tmp_path, other)

@@ -44,7 +44,7 @@ def test_abi3_wheel_installs_and_imports_in_a_fresh_virtualenv(tmp_path, wheel):
 
     names = zipfile.ZipFile(wheel).namelist()
     shipped = [n for n in names if n.startswith("eal/weights/")]
-    assert {Path(n).suffix for n in shipped} == {".pt", ".json"}, shipped
+    assert {Path(n).suffix for n in shipped} == {".safetensors", ".json"}, shipped
     env_dir = tmp_path / "fresh"
     venv.create(env_dir, with_pip=True)
     python = _python(env_dir)
@@ -57,7 +57,7 @@ def test_abi3_wheel_installs_and_imports_in_a_fresh_virtualenv(tmp_path, wheel):
             "import eal._eal, pathlib; "
             "assert (pathlib.Path(eal.__file__).parent / 'py.typed').exists(); "
             "assert (pathlib.Path(eal.__file__).parent / '_eal.pyi').exists(); "
-            "assert list((pathlib.Path(eal.__file__).parent / 'weights').glob('*.pt')); "
+            "assert list((pathlib.Path(eal.__file__).parent / 'weights').glob('*.safetensors')); "
             "print(eal.__version__)")
     out = subprocess.run([python, "-c", code], check=True, capture_output=True, text=True,
                          cwd=tmp_path, timeout=120)

@@ -61,7 +61,8 @@ def _start(args: argparse.Namespace) -> int:
 
 PRETRAIN_OPTIONS = {
     # option: (DetectorConfig field, type, help)
-    "model": ("model", str, "a yaml name (yolov5nu.yaml, yolov5su.yaml, ...) or a .pt"),
+    "model": ("model", str, "a yaml name (yolov5nu.yaml, yolov5su.yaml, ...) or a weights "
+                            "file (.safetensors)"),
     "image_size": ("image_size", int, "training size in pixels (a multiple of 32)"),
     "houses": ("pretrain_houses", int, "pretraining houses (at most 64)"),
     "frames": ("pretrain_frames", int, "frames per pretraining house"),
@@ -92,6 +93,18 @@ def _pretrain(args: argparse.Namespace) -> int:
     result = pretrain(detector, out=args.out, eval_frames=args.eval_frames,
                       evaluate=not args.no_eval, curve_every=args.curve_every)
     print(f"{result.weights} ({describe(result.card)}); card: {result.card_path}")
+    return 0
+
+
+def _convert_weights(args: argparse.Namespace) -> int:
+    from eal.detector.weights import convert_checkpoint
+
+    if not args.trust:
+        raise EalError("convert-weights: reading an ultralytics .pt constructs the classes it "
+                       "names (ultralytics' restricted loader); pass --trust if you trust "
+                       "where the file comes from")
+    out = convert_checkpoint(args.weights, args.out)
+    print(f"wrote {out}: use it with --model {out}")
     return 0
 
 
@@ -196,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
                         "the run pauses for each batch and continues with --resume")
     p.add_argument("--surrogate", default=None,
                    help="the Adaptive agent's forest: sklearn (default) or rust")
-    p.add_argument("--model", default=None, help="a yaml name (yolov5nu.yaml, ...) or a .pt")
+    p.add_argument("--model", default=None,
+                   help="a yaml name (yolov5nu.yaml, ...) or a weights file (.safetensors)")
     p.add_argument("--house", type=int, default=None,
                    help="adaptation house: a suite seed (1000-1009), or 0-9 with --env thor")
     p.add_argument("--seed", type=int, default=None)
@@ -222,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     pre.add_argument("--curve-every", type=int, default=0, metavar="K",
                      help="keep a checkpoint every K epochs and add the learning curve")
     pre.add_argument("--out", default=None,
-                     help="also copy the weights and card here (OUT/initial.pt, OUT/card.json)")
+                     help="also copy the weights and card here (OUT/initial.safetensors, "
+                          "OUT/card.json)")
     pre.set_defaults(handler=_pretrain)
     rec = sub.add_parser("record", help="film a replay dataset in an embedded MuJoCo house")
     rec.add_argument("--out", required=True, help="the new dataset's folder")
@@ -262,6 +277,13 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
     e.add_argument("--seed", type=int, default=0)
     e.set_defaults(handler=_repeat)
+    cw = sub.add_parser("convert-weights", help="an ultralytics .pt you trust -> an eal "
+                                                 ".safetensors (tensors only)")
+    cw.add_argument("weights", help="the .pt file")
+    cw.add_argument("--out", default=None, help="default: beside it, .safetensors")
+    cw.add_argument("--trust", action="store_true",
+                    help="required: you trust the file (reading a pickle can run code)")
+    cw.set_defaults(handler=_convert_weights)
     d = sub.add_parser("diagnose", help="why methods rank as they do: what each round of "
                                         "every finished run under DIR selected, and (with "
                                         "--score-study) how each score ranks its frames")

@@ -15,8 +15,8 @@ from eal.errors import InputError
 from eal.scoring import SCORES
 from eal.surrogate import SURROGATES
 
-__all__ = ["ORACLES", "PRESETS", "QUICK_DETECTOR", "RunConfig", "apply_settings",
-           "load_config", "read_settings"]
+__all__ = ["ADDED_SETTINGS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "RunConfig",
+           "apply_settings", "load_config", "read_settings", "without_added_defaults"]
 
 RUN_RECORD_KEYS = ("suite", "initial_detector")
 """What a run's ``config.json`` records beside its settings (not settings themselves)."""
@@ -120,11 +120,38 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def identity(self) -> dict[str, Any]:
+        """What names this configuration's run (sweep folder names, the same-settings checks
+        of a resume): :meth:`to_dict` less the settings added after runs were recorded, where
+        they hold their default (:data:`ADDED_SETTINGS`), so runs recorded before keep their
+        names and resume."""
+        return without_added_defaults(json.loads(json.dumps(self.to_dict())))
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
         """The configuration a run directory's ``config.json`` holds (checked as a file is)."""
         data = {k: v for k, v in data.items() if k not in RUN_RECORD_KEYS}
         return _merge(PRESETS["quick"], data, "config.json")
+
+
+ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolation"): 1.0}
+"""Settings added after runs were recorded, by path in :meth:`RunConfig.to_dict`, with the
+default that reproduces what those runs did."""
+
+
+def without_added_defaults(data: dict[str, Any]) -> dict[str, Any]:
+    """A configuration dict (as ``config.json`` holds one) less every added setting that holds
+    its default (:data:`ADDED_SETTINGS`)."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for path, default in ADDED_SETTINGS.items():
+        parent = data
+        for key in path[:-1]:
+            parent = parent.get(key) if isinstance(parent, dict) else None
+        if isinstance(parent, dict) and path[-1] in parent and parent[path[-1]] == default:
+            del parent[path[-1]]
+    return data
 
 
 CAPS = {"forest_trees": 10_000, "candidates": 100_000, "rounds": 10_000,

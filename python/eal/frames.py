@@ -53,6 +53,10 @@ class FrameStore(Sequence[np.ndarray]):
         self._keys: list[str] = []
         self._recent: OrderedDict[int, np.ndarray] = OrderedDict()
         if self.folder is not None:
+            if self.folder.is_symlink():
+                # The store deletes frames in its folder: never through a link it did not make.
+                raise InputError(f"frames: {str(self.folder)!r} is a symbolic link; eal does "
+                                 f"not follow links inside a run folder (remove it)")
             self.folder.mkdir(parents=True, exist_ok=True)
 
     # ----------------------------------------------------------------- writing

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from eal.detector import Detector, DetectorConfig, cache_dir, file_sha256, write_yolo_dataset
+from eal.detector.weights import SUFFIX
 from eal.envs.suite import (
     ADAPTATION_HOUSES,
     PRETRAINING_HOUSES,
@@ -61,7 +62,8 @@ __all__ = [
 
 CARD_FORMAT = "eal-model-card/1"
 SHIPPED_DIR = Path(__file__).parent / "weights"
-"""Where the package keeps its pretrained detectors: ``NAME.pt`` beside ``NAME.json``."""
+"""Where the package keeps its pretrained detectors: ``NAME.safetensors`` beside
+``NAME.json``."""
 
 
 def frames_dataset(key: str, houses: Sequence[int], open_env: Callable[[int], Any],
@@ -189,7 +191,7 @@ def find_shipped(key: str) -> tuple[Path | None, str]:
             reasons.append(f"{card_path.name}: not a model card")
             continue
         problems = card_problems(card, key)
-        weights = card_path.with_suffix(".pt")
+        weights = card_path.with_suffix(SUFFIX)
         if not problems:
             if not weights.is_file():
                 problems.append(f"{weights.name} is missing")
@@ -208,7 +210,7 @@ def suite_detector(config: DetectorConfig, workdir: Path,
     """The initial detector of ``config`` on the embedded suite, ready to adapt: from the
     cache, else from the shipped weights when their card matches, else pretrained now (and
     cached). ``detector.provenance`` says which, and why."""
-    if config.model.endswith(".pt") and config.pretrain_epochs > 0:
+    if config.model.endswith((".pt", SUFFIX)) and config.pretrain_epochs > 0:
         card = card_beside(Path(config.model))
         if card is not None:
             progress(f"initial detector: {config.model} is an eal pretrain output "
@@ -303,11 +305,12 @@ def pretrain(config: DetectorConfig, *, out: str | os.PathLike | None = None,
     writes its model card and returns both.
 
     Training is resumable: an interrupted call, called again with the same configuration,
-    continues from the last finished epoch (ultralytics' ``resume``; its random streams
-    restart, so a resumed training is not bit-equal to an uninterrupted one). The weights and
-    card land in the cache (``$EAL_CACHE/detectors/KEY/``) and, with ``out``, are copied
-    there as ``OUT/initial.pt`` and ``OUT/card.json`` (``--model OUT/initial.pt`` runs with
-    them).
+    continues from the last finished epoch (from eal's own tensors-only checkpoint,
+    :mod:`eal.detector.training`; the random streams restart, so a resumed training is not
+    bit-equal to an uninterrupted one). The weights and card land in the cache
+    (``$EAL_CACHE/detectors/KEY/``) and, with ``out``, are copied there as
+    ``OUT/initial.safetensors`` and ``OUT/card.json`` (``--model OUT/initial.safetensors``
+    runs with them).
 
     Args:
         config: the detector and its pretraining settings (model, image size, houses, frames
@@ -364,22 +367,22 @@ def pretrain(config: DetectorConfig, *, out: str | os.PathLike | None = None,
         if out.exists() and not out.is_dir():
             raise InputError(f"pretrain: --out {str(out)!r} is a file, not a folder")
         out.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(weights, out / "initial.pt")
+        shutil.copyfile(weights, out / f"initial{SUFFIX}")
         write_json(out / "card.json", card)
-        progress(f"wrote {out / 'initial.pt'} and {out / 'card.json'}")
+        progress(f"wrote {out / f'initial{SUFFIX}'} and {out / 'card.json'}")
     return PretrainResult(weights, card, card_path)
 
 
 def _learning_curve(detector: Detector, folder: Path, log: list[dict], eval_frames: int,
                     progress: Callable[[str], None],
                     final: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """Mean held-out mAP50 of every kept checkpoint (``epochN.pt``) and of the final weights
-    (``final``: their evaluation when already made), against the training time at which each
-    was saved."""
+    """Mean held-out mAP50 of every kept checkpoint (``epochN.safetensors``) and of the final
+    weights (``final``: their evaluation when already made), against the training time at
+    which each was saved."""
     elapsed = {int(e["epoch"]): float(e["elapsed_s"]) for e in log}
     final_weights = detector.weights
     points = []
-    checkpoints = sorted(folder.glob("train/weights/epoch*.pt"),
+    checkpoints = sorted(folder.glob(f"train/weights/epoch*{SUFFIX}"),
                          key=lambda p: int(p.stem.removeprefix("epoch")))
     last_epoch = int(log[-1]["epoch"]) if log else 0
     kept = [p for p in checkpoints if int(p.stem.removeprefix("epoch")) + 1 < last_epoch]

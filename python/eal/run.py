@@ -3,14 +3,13 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from eal.backends import get_backend
-from eal.config import RunConfig
+from eal.config import RunConfig, without_added_defaults
 from eal.errors import InputError
 from eal.store import RunFolder, read_json, write_json
 
@@ -105,8 +104,8 @@ def check_same_config(out: Path, config: RunConfig) -> None:
     path = Path(out) / STARTED_CONFIG
     if not path.exists():
         return  # a run made before eal recorded it: nothing to compare with
-    started = _flatten(read_json(path))
-    now = _flatten(json.loads(json.dumps(config.to_dict())))
+    started = _flatten(without_added_defaults(read_json(path)))
+    now = _flatten(config.identity())
     changed = sorted(k for k in started.keys() | now.keys() if started.get(k) != now.get(k))
     if changed:
         detail = ", ".join(f"{k} {started.get(k)!r} -> {now.get(k)!r}" for k in changed[:5])

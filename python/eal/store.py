@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "read_json", "write_csv",
-           "write_json"]
+__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "read_json", "round_weights",
+           "write_csv", "write_json"]
 
 LOCK_NAME = ".lock"
 """The file a run holds locked while it writes its folder."""
@@ -35,6 +35,14 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def round_weights(run_dir: Path, r: int, retrained: bool = False) -> Path:
+    """Round ``r``'s weights in a run folder (an eal ``.safetensors``): the detector the
+    loop used after the round (adapted), or with ``retrained`` the retrain's own output
+    (written only when adaptation changed it)."""
+    suffix = "-retrained" if retrained else ""
+    return Path(run_dir) / "weights" / f"round_{r:02d}{suffix}.safetensors"
 
 
 def _plain(value: Any) -> Any:
@@ -90,10 +98,22 @@ class RunFolder:
     def __enter__(self) -> RunFolder:
         from eal.errors import InputError
 
+        if self.folder.is_symlink():
+            # A run empties and rewrites its folder: never another folder a link points to.
+            raise InputError(f"run folder {str(self.folder)!r} is a symbolic link; eal does "
+                             f"not follow links into the folders it owns (give the real path)")
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(f"run folder {str(self.folder)!r} is a file, not a folder")
         self.folder.mkdir(parents=True, exist_ok=True)
-        fh = open(self.folder / LOCK_NAME, "a+")  # held open (locked) until __exit__
+        lock = self.folder / LOCK_NAME
+        try:
+            # Never through a link (O_NOFOLLOW), never truncated before it is ours.
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        except OSError as err:
+            raise InputError(f"run folder {str(self.folder)!r}: its {LOCK_NAME} cannot be "
+                             f"opened as a plain file ({err.strerror}; a link is refused)") \
+                from None
+        fh = os.fdopen(fd, "r+")  # held open (locked) until __exit__
         try:
             _lock(fh)
         except OSError:

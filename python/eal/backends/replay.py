@@ -1,6 +1,6 @@
 """Recorded trajectories as a backend (``env = "replay"``, paper §V).
 
-The dataset's pretraining split makes the initial detector (or the given ``.pt`` is used as
+The dataset's pretraining split makes the initial detector (or the given weights file is used as
 it is), its held-out split is the evaluation set, and :class:`eal.robot.ReplayLoop` replays
 whole trajectories chosen by the summed acquisition.
 """
@@ -49,8 +49,9 @@ class ReplayScene(Scene):
 
     def initial_detector(self, workdir: Path) -> Detector:
         det_cfg = self.config.detector
-        if self.dataset.pretrain is None:  # nothing to pretrain on: the yaml or the .pt as is
-            if det_cfg.pretrain_epochs > 0 and not det_cfg.model.endswith(".pt"):
+        if self.dataset.pretrain is None:  # nothing to pretrain on: the yaml or the weights
+            if det_cfg.pretrain_epochs > 0 and not det_cfg.model.endswith((".pt",
+                                                                          ".safetensors")):
                 self.progress("replay: the dataset has no pretraining split; the detector "
                               "starts untrained")
             det_cfg = replace(det_cfg, pretrain_epochs=0)

@@ -2,7 +2,7 @@
 
 ``data`` is a local ProcTHOR file (``--houses FILE.jsonl.gz``) and ``house`` one of its
 adaptation houses (0 to 9; :class:`eal.envs.procthor.ProcthorSuite`). The initial detector
-is pretrained on the suite's pretraining houses (a ``.pt`` model, e.g. COCO weights, is
+is pretrained on the suite's pretraining houses (a weights file, e.g. COCO weights converted, is
 fine-tuned there as the paper does), evaluated on the house's static held-out set, and an
 agent walks the house's lattice (:class:`eal.loop.RoundLoop`).
 """

@@ -54,7 +54,9 @@ class DetectorConfig:
 
     Attributes:
         model: a yaml name of ultralytics (``yolov5nu.yaml``, ``yolov5su.yaml``, ``yolov5mu.yaml``,
-            ``yolov5lu.yaml``) or the path of a local ``.pt`` file.
+            ``yolov5lu.yaml``), a local model yaml, or a local weights file: eal's
+            ``.safetensors`` or a tensors-only ``.pt`` (:mod:`eal.detector.weights`; an
+            ultralytics ``.pt`` is converted once with ``eal convert-weights``).
         image_size: training and inference size in pixels.
         conf: the confidence threshold of the predictions (paper: 0.2).
         nms_iou: IoU threshold of NMS (YOLOv5's 0.45, which the paper's detector uses;
@@ -81,6 +83,10 @@ class DetectorConfig:
             of 0.1 then dominates them, so the CPU preset turns it off.
         retrain_nominal_batch: ultralytics' ``nbs`` for the adaptation: gradients accumulate
             over ``nbs / batch`` batches (its default: 64).
+        retrain_interpolation: the adaptation's weight-space interpolation alpha in
+            ``(0, 1]``: the adapted detector is ``(1 - alpha) * initial + alpha * retrained``
+            over every floating-point tensor (:mod:`eal.detector.adaptation`); 1 keeps the
+            retrained weights as they are (the paper's protocol).
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -105,6 +111,7 @@ class DetectorConfig:
     retrain_warmup_epochs: float = 3.0
     retrain_nominal_batch: int = 64
     retrain_freeze: int = 0
+    retrain_interpolation: float = 1.0
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -130,6 +137,7 @@ class DetectorConfig:
             ("retrain_warmup_epochs", 0 <= self.retrain_warmup_epochs < math.inf,
              "finite and >= 0"),
             ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
+            ("retrain_interpolation", 0.0 < self.retrain_interpolation <= 1.0, "in (0, 1]"),
         ]
         for name, ok, want in checks:
             if not ok:
@@ -137,28 +145,24 @@ class DetectorConfig:
         if not _DEVICE.fullmatch(str(self.device)):
             raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
                              f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")
-        if not (self.model.endswith((".yaml", ".yml")) or self.model.endswith(".pt")):
-            raise InputError(f"detector: model must be a yaml name or a .pt file, got "
-                             f"{self.model!r}")
-        if self.model.endswith(".pt") and not Path(self.model).is_file():
+        if not self.model.endswith((".yaml", ".yml", ".pt", ".safetensors")):
+            raise InputError(f"detector: model must be a yaml name or a weights file "
+                             f"(.safetensors, .pt), got {self.model!r}")
+        if self.model.endswith((".pt", ".safetensors")) and not Path(self.model).is_file():
             raise InputError(f"detector: model {self.model!r}: the weights file does not exist")
 
     def check_model(self) -> None:
-        """Raises :class:`eal.InputError` when ``model`` names no ultralytics model yaml (a
-        local yaml file, or one that ultralytics ships). Imports ultralytics: called when a
-        detector is built, not when a configuration is read."""
-        if self.model.endswith(".pt") or Path(self.model).is_file():
+        """Raises :class:`eal.InputError` when ``model`` names no model yaml eal can build (a
+        local yaml file checked by :func:`eal.detector.weights.check_architecture`, or one
+        that ultralytics ships). Imports ultralytics: called when a detector is built, not
+        when a configuration is read."""
+        if self.model.endswith((".pt", ".safetensors")):
             return
         from eal.detector.ultralytics_glue import prepare_ultralytics
+        from eal.detector.weights import architecture_of
 
         prepare_ultralytics()
-        from ultralytics.nn.tasks import yaml_model_load
-
-        try:
-            yaml_model_load(self.model)
-        except Exception as err:
-            raise InputError(f"detector: unknown model {self.model!r}: ultralytics has no such "
-                             f"yaml (e.g. yolov5nu.yaml, yolov5su.yaml, yolov8n.yaml)") from err
+        architecture_of(self.model)
 
     def key(self, class_names: Sequence[str], extra: str = "") -> str:
         """A hash naming the pretrained weights of this configuration (of the fields that

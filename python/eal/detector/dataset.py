@@ -38,5 +38,8 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
         (labels / f"{name}.txt").write_text("\n".join(lines) + ("\n" if lines else ""))
     data = root / "data.yaml"
     entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
-    data.write_text(f"path: {root.resolve()}\ntrain: images\nval: images\nnames:\n{entries}")
+    # The path as a JSON string, which YAML reads as a double-quoted scalar: a '#', ':' or
+    # quote in a folder name must not end or change it.
+    data.write_text(f"path: {json.dumps(str(root.resolve()))}\ntrain: images\nval: images\n"
+                    f"names:\n{entries}")
     return data

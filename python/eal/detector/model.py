@@ -13,18 +13,28 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
+from eal.detector.adaptation import check_alpha, interpolate
 from eal.detector.cache import cache_dir, file_sha256
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
+from eal.detector.training import train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
     channels_last_on_cpu,
-    check_weights_file,
     epoch_log,
     epoch_losses,
     inference_network,
     keep_threads,
     prepare_ultralytics,
     skip_validation,
+)
+from eal.detector.weights import (
+    SUFFIX,
+    architecture_of,
+    build_network,
+    load_network,
+    network_state,
+    read_weights,
+    write_weights,
 )
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
@@ -65,10 +75,12 @@ class Detector:
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.progress = progress
-        self._model = None
+        self._net = None
         self._predictor_net = None
+        self.architecture: dict | None = None
         self.weights: Path | None = None
         self.initial_weights: Path | None = None
+        self.retrained_weights: Path | None = None
         self.key: str | None = None
         self.provenance: dict = {}
         # predict()'s batch, sized for the device once: predict runs every step, and asking
@@ -79,19 +91,22 @@ class Detector:
     # ----------------------------------------------------------------- weights
 
     def build(self) -> Path:
-        """The untrained initial model (from the yaml) or the given ``.pt``, as a ``.pt``."""
+        """The initial model as an eal weights file in the work folder: the given weights
+        file as it is (``.safetensors``, or a tensors-only ``.pt``), or the yaml's network,
+        randomly initialised from the configuration's seed."""
         import torch
-        from ultralytics.nn.tasks import DetectionModel
 
-        out = self.workdir / "built.pt"
-        if self.config.model.endswith(".pt"):
-            shutil.copyfile(self.config.model, out)
-            return out
+        out = self.workdir / f"built{SUFFIX}"
+        if self.config.model.endswith((".pt", SUFFIX)):
+            given = read_weights(self.config.model)  # checked before anything is copied
+            if self.config.model.endswith(SUFFIX):
+                shutil.copyfile(self.config.model, out)
+                return out
+            return write_weights(out, given.state, given.architecture, self.class_names)
         torch.manual_seed(self.config.seed)
-        net = DetectionModel(self.config.model, nc=len(self.class_names), verbose=False)
-        net.names = dict(enumerate(self.class_names))
-        torch.save({"model": net, "train_args": {"imgsz": self.config.image_size}}, out)
-        return out
+        arch = architecture_of(self.config.model)
+        net = build_network(arch, len(self.class_names), self.class_names)
+        return write_weights(out, network_state(net), arch, self.class_names)
 
     def pretrain(self, make_dataset: Callable[[Path], Path],
                  progress: Callable[[str], None] | None = None, *,
@@ -115,7 +130,7 @@ class Detector:
         key = self.config.key(self.class_names, getattr(make_dataset, "cache_key", ""))
         self.key = key
         folder = cache_dir() / "detectors" / key
-        cached = folder / "initial.pt"
+        cached = folder / f"initial{SUFFIX}"
         record = folder / "initial.json"
         say = progress or (lambda _line: None)
         provenance: dict = {"key": key, "weights": str(cached)}
@@ -137,8 +152,10 @@ class Detector:
                     say(f"initial detector: {why}; pretraining instead")
                 say(f"pretraining detector {key} (cached afterwards)")
                 data = make_dataset(cache_dir() / "datasets" / f"pretrain-{key}")
-                # A yaml builds its head for the dataset's classes; a .pt keeps what matches.
-                weights = self._train(self.config.model, data, self.config.pretrain_epochs,
+                # A weights file given as the model is where pretraining starts.
+                start = (read_weights(self.config.model)
+                         if self.config.model.endswith((".pt", SUFFIX)) else None)
+                weights = self._train(start, data, self.config.pretrain_epochs,
                                       self.config.pretrain_lr, "train",
                                       nominal_batch=self.config.pretrain_nominal_batch,
                                       mosaic=self.config.pretrain_mosaic,
@@ -146,9 +163,10 @@ class Detector:
                                       save_period=self.config.pretrain_save_period)
                 source = "pretrained"
             else:
-                # A .pt given as the model is the initial detector as it is.
+                # A weights file given as the model is the initial detector as it is.
                 weights = self.build()
-                source = "given" if self.config.model.endswith(".pt") else "untrained"
+                source = ("given" if self.config.model.endswith((".pt", SUFFIX))
+                          else "untrained")
             folder.mkdir(parents=True, exist_ok=True)
             tmp = cached.with_suffix(".tmp")
             shutil.copyfile(weights, tmp)
@@ -176,65 +194,82 @@ class Detector:
                 **TRAIN_AUGMENTATION, "mosaic": float(mosaic)}
 
     def load(self, weights: Path) -> None:
-        """Loads ``.pt`` weights as the current model."""
-        from ultralytics import YOLO
-
+        """Loads an eal weights file (:mod:`eal.detector.weights`: tensors only, never a
+        pickle) as the current model."""
         weights = Path(weights)
-        check_weights_file(weights)
-        try:
-            self._model = YOLO(str(weights))
-        except Exception as err:
-            raise InputError(f"detector: cannot load {str(weights)!r}: {err}") from err
-        nc = int(getattr(self._model.model.model[-1], "nc", -1))  # the Detect head
-        if nc != len(self.class_names):
-            raise InputError(f"detector: {str(weights)!r} has {nc} classes, the run has "
-                             f"{len(self.class_names)}")
-        # On its device once, here: predict() runs every step and must not move it again.
-        self._model.model.to(torch_device(self.config.device)).eval()
-        self._predictor_net = inference_network(self._model.model)
+        read = read_weights(weights)
+        if len(read.class_names) != len(self.class_names):
+            raise InputError(f"detector: {str(weights)!r} has {len(read.class_names)} classes, "
+                             f"the run has {len(self.class_names)}")
+        self.architecture = read.architecture
+        self._install(load_network(read, self.class_names))
         self.weights = weights
 
+    def _install(self, net) -> None:
+        # On its device once, here: predict() runs every step and must not move it again.
+        self._net = net.to(torch_device(self.config.device)).eval()
+        self._predictor_net = inference_network(self._net)
+
+    def set_state(self, state: dict) -> None:
+        """Copies a state dict (``name -> tensor``, this network's names and shapes) into the
+        current model and rebuilds its inference copy."""
+        if self._net is None:
+            raise EalError("detector: no model loaded")
+        try:
+            self._net.load_state_dict(state, strict=True)
+        except RuntimeError as err:
+            raise InputError(f"detector: the weights do not fit the network: {err}") from err
+        self._install(self._net)
+
     def retrain(self, data_yaml: Path, tag: str) -> Path:
-        """Trains from the initial weights on a YOLO dataset; loads and returns the result."""
+        """Trains from the initial weights on a YOLO dataset, then adapts: with
+        ``retrain_interpolation`` alpha below 1 the result is ``(1 - alpha)`` initial plus
+        ``alpha`` retrained weights (:mod:`eal.detector.adaptation`). Loads the adapted
+        weights and returns their file; :attr:`retrained_weights` is the retrain's own."""
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
-        weights = self._train(self.initial_weights, data_yaml, self.config.retrain_epochs,
-                              self.config.retrain_lr, tag,
-                              warmup_epochs=self.config.retrain_warmup_epochs,
-                              nominal_batch=self.config.retrain_nominal_batch,
-                              freeze=self.config.retrain_freeze)
-        self.load(weights)
-        return weights
+        initial = read_weights(self.initial_weights)
+        retrained = self._train(initial, data_yaml, self.config.retrain_epochs,
+                                self.config.retrain_lr, tag,
+                                warmup_epochs=self.config.retrain_warmup_epochs,
+                                nominal_batch=self.config.retrain_nominal_batch,
+                                freeze=self.config.retrain_freeze)
+        self.retrained_weights = retrained
+        alpha = check_alpha(self.config.retrain_interpolation)
+        adapted = retrained
+        if alpha < 1.0:
+            trained = read_weights(retrained)
+            adapted = write_weights(retrained.with_name(f"adapted{SUFFIX}"),
+                                    interpolate(initial.state, trained.state, alpha),
+                                    trained.architecture, self.class_names)
+        self.load(adapted)
+        return adapted
 
-    def _train(self, init: str | Path, data_yaml: Path, epochs: int, lr: float, tag: str,
+    def _train(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
                warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
                mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
                project: Path | None = None, resume: bool = False,
                save_period: int = 0) -> Path:
-        """One ultralytics training into ``project/tag`` (default: ``workdir/train/tag``);
-        returns its ``last.pt``. With ``resume``, an unfinished training found there
-        continues from its last epoch; a finished one is returned as it is."""
+        """One ultralytics training (:func:`eal.detector.training.train`) into
+        ``project/tag`` (default: ``workdir/train/tag``) from ``init`` (read weights; None:
+        the configuration's yaml, randomly initialised); returns its
+        ``last.safetensors``. With ``resume``, an unfinished training found there continues
+        from its last epoch; a finished one is returned as it is."""
         import time
 
-        from ultralytics import YOLO
+        from eal.detector.training import LAST
 
         project = Path(project) if project is not None else self.workdir / "train"
         run_dir = project / tag
-        last = run_dir / "weights" / "last.pt"
+        last = run_dir / "weights" / LAST
         done = run_dir / "finished.json"
         log = run_dir / "epochs.jsonl"
         if resume and done.exists() and last.exists():
             return last
-        resuming = resume and last.exists()
+        resuming = resume and (run_dir / "weights" / "resume.safetensors").exists()
         if not resuming:
             log.unlink(missing_ok=True)
-        start = Path(last if resuming else init)
-        if start.suffix == ".pt":
-            check_weights_file(start)
-        model = YOLO(str(start))
-        model.add_callback("on_pretrain_routine_start", keep_threads)
-        model.add_callback("on_pretrain_routine_end", skip_validation)
-        model.add_callback("on_pretrain_routine_end", channels_last_on_cpu)
+        arch = init.architecture if init is not None else architecture_of(self.config.model)
         earlier = epoch_log(log) if resuming else []
         offset = float(earlier[-1]["elapsed_s"]) if earlier else 0.0
         started = time.perf_counter()
@@ -256,27 +291,24 @@ class Detector:
                 report(f"  {tag}: epoch {epoch}/{total} ({loss}; {elapsed:.0f} s, "
                        f"~{left:.0f} s left)")
 
-        model.add_callback("on_train_epoch_end", epoch_done)
         settings = self.train_settings(epochs, lr, mosaic)
         augmentation = {k: settings[k] for k in TRAIN_AUGMENTATION}
-        if resuming:
-            if report is not None:
-                report(f"  {tag}: resuming the interrupted training from {last}")
-            model.train(resume=True, data=str(data_yaml), workers=0, plots=False, val=False)
-        else:
-            model.train(
-                data=str(data_yaml), epochs=epochs, imgsz=settings["imgsz"],
-                batch=settings["batch"], lr0=lr, optimizer="SGD", device=self.config.device,
-                workers=0, val=False, plots=False, amp=False, seed=self.config.seed,
-                deterministic=True, project=str(project), name=tag, exist_ok=True,
-                verbose=False, pretrained=True, close_mosaic=settings["close_mosaic"],
-                warmup_epochs=warmup_epochs, nbs=nominal_batch, freeze=freeze or None,
-                save_period=save_period if save_period > 0 else -1, **augmentation,
-            )
-        trainer = model.trainer
-        last = Path(trainer.save_dir) / "weights" / "last.pt"
-        if not last.exists():
-            raise EalError(f"detector: training {tag} wrote no weights in {trainer.save_dir}")
+        if resuming and report is not None:
+            report(f"  {tag}: resuming the interrupted training in {run_dir}")
+        args = dict(
+            epochs=epochs, imgsz=settings["imgsz"], batch=settings["batch"], lr0=lr,
+            optimizer="SGD", device=self.config.device, workers=0, val=False, plots=False,
+            amp=False, seed=self.config.seed, deterministic=True, verbose=False,
+            pretrained=True, close_mosaic=settings["close_mosaic"],
+            warmup_epochs=warmup_epochs, nbs=nominal_batch, freeze=freeze or None,
+            save_period=save_period if save_period > 0 else -1, **augmentation)
+        last = train(architecture=arch, class_names=self.class_names,
+                     start=init.state if init is not None else None, data_yaml=data_yaml,
+                     project=project, tag=tag, args=args, resume=resuming,
+                     callbacks={"on_pretrain_routine_start": [keep_threads],
+                                "on_pretrain_routine_end": [skip_validation,
+                                                            channels_last_on_cpu],
+                                "on_train_epoch_end": [epoch_done]})
         if resume:
             write_json(done, {"epochs": epochs})
         return last
@@ -310,7 +342,7 @@ class Detector:
         import torch
         from ultralytics.utils.nms import non_max_suppression
 
-        if self._model is None:
+        if self._net is None:
             raise EalError("detector: no model loaded")
         conf = self.config.conf if conf is None else conf
         net = self._predictor_net
@@ -364,6 +396,6 @@ class Detector:
     @property
     def detection_model(self):
         """The underlying ``ultralytics.nn.tasks.DetectionModel`` (for the feature encoder)."""
-        if self._model is None:
+        if self._net is None:
             raise EalError("detector: no model loaded")
-        return self._model.model
+        return self._net

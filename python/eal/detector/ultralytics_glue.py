@@ -1,7 +1,7 @@
 """What eal changes in ultralytics' behaviour, in one place: offline settings, torch's threads,
-the skipped validation passes, the channels-last layout on CPUs, the per-epoch log, the
-augmentation of every training, and the scan that refuses a weights file whose unpickling
-would run code."""
+the skipped validation passes, the channels-last layout on CPUs, the per-epoch log and the
+augmentation of every training. (Weights never pass through ultralytics' pickles:
+:mod:`eal.detector.weights`, :mod:`eal.detector.training`.)"""
 
 from __future__ import annotations
 
@@ -12,12 +12,10 @@ from pathlib import Path
 
 from eal._compat import hide_triton_without_gpu
 from eal.detector.cache import cache_dir
-from eal.errors import InputError
 
 __all__ = [
     "TRAIN_AUGMENTATION",
     "channels_last_on_cpu",
-    "check_weights_file",
     "epoch_log",
     "epoch_losses",
     "inference_network",
@@ -58,53 +56,6 @@ def prepare_ultralytics() -> None:
 
 _TORCH_THREADS: int | None = None
 """torch's thread count before ultralytics first changes it (see :func:`keep_threads`)."""
-
-
-_WEIGHT_LAYER_MODULES = ("torch.nn.modules.", "ultralytics.nn.")
-_WEIGHT_PLAIN_GLOBALS = frozenset({
-    "ultralytics.utils.IterableSimpleNamespace", "types.SimpleNamespace",
-    "pathlib.PosixPath", "pathlib.WindowsPath",
-})
-"""What a detector's ``.pt`` may construct besides torch's own safe types (tensors,
-containers, numbers): network layers (``torch.nn.Module`` classes of torch and ultralytics)
-and the plain records ultralytics stores (its training arguments, paths)."""
-
-
-def check_weights_file(path: str | os.PathLike) -> None:
-    """Refuses a weights file whose unpickling would run anything but building model layers.
-
-    ultralytics loads a ``.pt`` with full unpickling, which can run any code the file names;
-    eal first reads the file's pickle without running it (torch's checkpoint scan) and raises
-    :class:`eal.InputError` naming the first global outside network layers and plain records
-    (e.g. ``posix.system``), or when the file is not a torch checkpoint at all.
-    """
-    import importlib
-
-    import torch
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"detector: weights file {str(path)!r} does not exist")
-    try:
-        names = torch.serialization.get_unsafe_globals_in_checkpoint(str(path))
-    except Exception as err:  # a zip that is not a checkpoint, a truncated file, ...
-        raise InputError(f"detector: {str(path)!r} is not a readable torch checkpoint: "
-                         f"{err}") from err
-    for name in names:
-        if name in _WEIGHT_PLAIN_GLOBALS:
-            continue
-        module, _, attr = name.rpartition(".")
-        layer = None
-        if name.startswith(_WEIGHT_LAYER_MODULES):
-            try:
-                layer = getattr(importlib.import_module(module), attr, None)
-            except ImportError:
-                layer = None
-        if isinstance(layer, type) and issubclass(layer, torch.nn.Module):
-            continue
-        raise InputError(f"detector: refusing {str(path)!r}: loading it would run {name!r}, "
-                         f"which is not a network layer (a weights file may only build "
-                         f"layers; this one may be crafted to run code)")
 
 
 def keep_threads(trainer) -> None:

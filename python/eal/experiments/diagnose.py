@@ -29,7 +29,7 @@ from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 from eal.evaluation import annotated_split, f1_score, match
 from eal.selection import stage_one
-from eal.store import atomic_write_bytes, write_csv
+from eal.store import atomic_write_bytes, round_weights, write_csv
 
 __all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
            "selection_diagnostics", "spearman"]
@@ -190,7 +190,7 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
 
     The buffer a round ranked (the frames collected up to ``round_index`` less those
     annotated before it) is rendered again from the run's trajectory, with its ground
-    truth; the model that ranked it (``weights/round_{round_index - 1}.pt``) predicts each
+    truth; the model that ranked it (``weights/round_{round_index - 1}.safetensors``) predicts each
     frame once at the lowest confidence, and each confidence threshold keeps its boxes (NMS
     keeps a box only against higher-scoring ones, so this equals predicting at that
     threshold).
@@ -230,7 +230,7 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
     if not 1 <= round_index < len(metrics):
         raise InputError(f"diagnose: round {round_index} is not a finished round of "
                          f"{str(run_dir)!r} (it has {len(metrics) - 1})")
-    weights = run_dir / "weights" / f"round_{round_index - 1:02d}.pt"
+    weights = round_weights(run_dir, round_index - 1)
     n_frames = int(metrics[round_index]["buffer_frames"])
     trajectory = _read(run_dir / "trajectory.json")["states"]
     states: list[int] = list(dict.fromkeys(int(s) for s in trajectory))[:n_frames]

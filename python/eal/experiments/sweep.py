@@ -17,7 +17,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from eal.config import RUN_RECORD_KEYS, RunConfig, apply_settings, load_config, read_settings
+from eal.config import (
+    RUN_RECORD_KEYS,
+    RunConfig,
+    apply_settings,
+    load_config,
+    read_settings,
+    without_added_defaults,
+)
 from eal.errors import InputError
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "some_seeds"]
@@ -78,7 +85,7 @@ def some_seeds(spec: SweepSpec, seeds: list[int] | tuple[int, ...]) -> SweepSpec
 
 
 def config_hash(config: RunConfig) -> str:
-    return hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode()).hexdigest()[:10]
+    return hashlib.sha256(json.dumps(config.identity(), sort_keys=True).encode()).hexdigest()[:10]
 
 
 def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
@@ -111,7 +118,7 @@ def _holds(out: Path, config: RunConfig) -> bool:
         return False
     for key in RUN_RECORD_KEYS:
         saved.pop(key, None)
-    return saved == json.loads(json.dumps(config.to_dict()))
+    return isinstance(saved, dict) and without_added_defaults(saved) == config.identity()
 
 
 def is_finished(out: Path, config: RunConfig) -> bool:

@@ -13,7 +13,8 @@ import numpy as np
 
 from eal.detections import Detections, flatten
 from eal.envs.protocol import GroundTruth
-from eal.store import atomic_write_bytes, read_json, write_json
+from eal.errors import InputError
+from eal.store import atomic_write_bytes, read_json, round_weights, write_json
 
 __all__ = ["Checkpoints"]
 
@@ -118,7 +119,7 @@ class Checkpoints:
                 elif not {"buffer_states", "annotated", "rng", "class_ap",
                           "metrics"} <= state.keys():
                     problem = "fields are missing"
-                elif r > 0 and not (self.out / "weights" / f"round_{r:02d}.pt").is_file():
+                elif r > 0 and not round_weights(self.out, r).is_file():
                     problem = "its weights are missing"
             except (OSError, ValueError) as err:
                 problem = f"unreadable: {err}"
@@ -132,12 +133,11 @@ class Checkpoints:
     def _restore(self) -> int | None:
         """The last intact finished round, with the loop's state as it was then (None: no
         round)."""
-        intact = self._checkpoints()
-        if not intact:
+        usable = next(((r, state) for r, state in self._checkpoints()
+                       if r == 0 or self._load_round_weights(r)), None)
+        if usable is None:
             return None
-        r, state = intact[0]
-        if r > 0:
-            self.detector.load(self.out / "weights" / f"round_{r:02d}.pt")
+        r, state = usable
         self._restore_buffer(state)
         saved_predictions = self._load_predictions(r)
         if saved_predictions is not None:
@@ -153,7 +153,37 @@ class Checkpoints:
         self.rng.bit_generator.state = state["rng"]
         return r
 
+    def _load_round_weights(self, r: int) -> bool:
+        """Loads round ``r``'s saved weights; False (and said) when they are not usable."""
+        try:
+            self.detector.load(round_weights(self.out, r))
+        except InputError as err:
+            self.progress(f"resume: the weights of round {r} are not usable ({err}); falling "
+                          f"back to an earlier round")
+            return False
+        return True
+
     def _save_weights(self, r: int) -> None:
-        if self.detector.weights is not None:
-            dest = self.out / "weights" / f"round_{r:02d}.pt"
-            atomic_write_bytes(dest, Path(self.detector.weights).read_bytes())
+        """The round's weights: the detector the loop goes on with (adapted), the retrain's
+        own when adaptation changed them, and a card saying how they were made
+        (``weights/round_NN.json``)."""
+        if self.detector.weights is None:
+            return
+        dest = round_weights(self.out, r)
+        atomic_write_bytes(dest, Path(self.detector.weights).read_bytes())
+        retrained = getattr(self.detector, "retrained_weights", None) if r > 0 else None
+        kept = None
+        if retrained is not None and Path(retrained) != Path(self.detector.weights):
+            kept = round_weights(self.out, r, retrained=True)
+            atomic_write_bytes(kept, Path(retrained).read_bytes())
+        cfg = self.config.detector
+        write_json(dest.with_suffix(".json"), {
+            "format": "eal-round-weights/1", "round": r, "weights": dest.name,
+            "retrained_weights": kept.name if kept is not None else None,
+            "annotated_frames": len(self.annotated),
+            "adaptation": None if r == 0 else {
+                "from": "the initial weights", "epochs": cfg.retrain_epochs,
+                "lr": cfg.retrain_lr, "warmup_epochs": cfg.retrain_warmup_epochs,
+                "nominal_batch": cfg.retrain_nominal_batch, "freeze": cfg.retrain_freeze,
+                "interpolation_alpha": cfg.retrain_interpolation},
+        })

@@ -1,0 +1,148 @@
+"""The adaptation recipe, measured: retrains the shipped initial detector on fixed annotation
+sets of adaptation houses that no reported comparison uses, over a grid of adaptation options,
+and scores every result on the house's static held-out set.
+
+    python benches/adaptation.py [--houses 1003 1009] [--sizes 40 80 120]
+                                 [--alphas 1 0.75 0.5 0.35 0.25] [--out FILE.json]
+
+For each house, ``max(--sizes)`` random reachable views showing at least one labelled object
+(seeded by ``--seed`` and the house; the simulator labels them as the oracle does) make the
+annotation sets: the first 40, 80, 120 of them, so that a larger set holds the smaller. Each
+option of the grid (the retrain's learning rate, epochs and frozen layers) retrains once per
+set; every weight-space interpolation ``alpha`` of the retrained weights with the initial
+ones (``eal.detector.adaptation.interpolate``) is then scored without further training.
+Rows: mAP50, the mean AP50 of the held-out classes the annotations show and of those they
+miss, and the retrain's seconds. Houses 1000-1002 (the sweeps') are refused: a recipe chosen
+on them would be chosen on the comparison it is reported with.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+SWEEP_HOUSES = (1000, 1001, 1002)
+OPTIONS = {
+    # The quick preset's retrain as it stands: lr 0.01, 20 epochs, the backbone frozen.
+    "lr0.01-e20-freeze10": {},
+    "lr0.005-e20-freeze10": {"retrain_lr": 0.005},
+    "lr0.01-e10-freeze10": {"retrain_epochs": 10},
+}
+
+
+def _views(house: int, count: int, image_size: int, seed: int):
+    from eal.envs.suite import suite_env
+
+    rng = np.random.default_rng([seed, house])
+    frames, truths = [], []
+    env = suite_env(house, image_size=image_size)
+    try:
+        states = env.lattice.reachable_states()
+        while len(frames) < count:
+            obs = env.teleport(int(states[rng.integers(len(states))]))
+            truth = env.ground_truth()
+            if len(truth) >= 1:
+                frames.append(obs.rgb)
+                truths.append(truth)
+    finally:
+        env.close()
+    return frames, truths
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--houses", type=int, nargs="+", default=[1003, 1009])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[40, 80, 120])
+    parser.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.35, 0.25])
+    parser.add_argument("--options", nargs="+", default=list(OPTIONS), choices=list(OPTIONS))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    if set(args.houses) & set(SWEEP_HOUSES):
+        raise SystemExit(f"adaptation: houses {SWEEP_HOUSES} are the sweeps'; choose the "
+                         f"recipe on others")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+    from _retrain import shipped_detector
+    from eal.config import PRESETS
+    from eal.detector import write_yolo_dataset
+    from eal.detector.adaptation import interpolate
+    from eal.envs.suite import static_eval_set, suite_class_names
+    from eal.evaluation import annotated_split
+
+    quick = PRESETS["quick"]
+    names = suite_class_names()
+    rows: list[dict] = []
+    started_all = time.perf_counter()
+    for house in args.houses:
+        evals = static_eval_set(house, quick.eval_frames, quick.detector.image_size)
+        frames, truths = _views(house, max(args.sizes), quick.detector.image_size, args.seed)
+        with tempfile.TemporaryDirectory(prefix="eal-adaptation-bench-") as work:
+            initial = shipped_detector(quick.detector, Path(work) / "initial")
+            initial.load(initial.initial_weights)
+            initial_state = {k: v.clone() for k, v in
+                             initial.detection_model.state_dict().items()}
+            m0 = initial.evaluate(list(evals.frames), evals.labels)
+            rows.append({"house": house, "frames": 0, "option": "initial", "alpha": 0.0,
+                         "map50": float(m0.map50)})
+            print(f"house {house}: initial mAP50 {m0.map50:.3f}", flush=True)
+            for size in args.sizes:
+                data = write_yolo_dataset(Path(work) / f"set{size}", frames[:size],
+                                          truths[:size], names,
+                                          names=[f"view{k:04d}" for k in range(size)])
+                shown = np.concatenate([t.classes for t in truths[:size]])
+                for option in args.options:
+                    config = replace(quick.detector, **OPTIONS[option])
+                    det = shipped_detector(config, Path(work) / f"{option}-{size}")
+                    t = time.perf_counter()
+                    det.retrain(data, "bench")
+                    seconds = time.perf_counter() - t
+                    retrained = {k: v.clone() for k, v in
+                                 det.detection_model.state_dict().items()}
+                    for alpha in args.alphas:
+                        det.set_state(interpolate(initial_state, retrained, alpha))
+                        m = det.evaluate(list(evals.frames), evals.labels)
+                        ap = np.asarray(m.ap50, np.float64)
+                        seen, missed = annotated_split(ap, shown.tolist())
+                        rows.append({
+                            "house": house, "frames": size, "option": option, "alpha": alpha,
+                            "map50": float(m.map50),
+                            "map50_shown": float(np.nanmean(ap[seen])) if seen else None,
+                            "map50_missed": float(np.nanmean(ap[missed])) if missed else None,
+                            "missed_classes": len(missed),
+                            "initial_map50_missed": (float(np.nanmean(np.nan_to_num(
+                                np.asarray(m0.ap50, np.float64)[missed]))) if missed
+                                else None),
+                            "retrain_s": round(seconds, 1)})
+                        r = rows[-1]
+                        print(f"house {house} frames {size} {option} alpha {alpha}: mAP50 "
+                              f"{r['map50']:.3f} (missed {len(missed)}: "
+                              f"{r['map50_missed'] if missed else '-'}), retrain {seconds:.0f} s",
+                              flush=True)
+                    if args.out:
+                        _write(args.out, args, rows, time.perf_counter() - started_all)
+    if args.out:
+        _write(args.out, args, rows, time.perf_counter() - started_all)
+
+
+def _write(out: Path, args, rows: list[dict], seconds: float) -> None:
+    import platform
+
+    import torch
+
+    out.write_text(json.dumps({
+        "houses": args.houses, "sizes": args.sizes, "alphas": args.alphas, "seed": args.seed,
+        "options": {k: OPTIONS[k] for k in args.options}, "torch_threads": torch.get_num_threads(),
+        "machine": platform.machine(), "processor": platform.processor(),
+        "wall_s": round(seconds, 1), "rows": rows}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
