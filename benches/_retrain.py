@@ -21,14 +21,16 @@ def run_config(run_dir: Path):
 
 
 def shipped_detector(config, workdir: Path):
-    """A :class:`eal.detector.Detector` of ``config`` (a ``DetectorConfig``) whose initial
-    weights, those every retrain starts from, are the shipped detector's."""
-    from eal.detector import Detector
-    from eal.envs.suite import suite_class_names
-    from eal.pretraining import SHIPPED_DIR
+    """A :class:`eal.detector.Detector` of ``config`` (a ``DetectorConfig`` of the quick
+    preset's pretraining recipe) whose initial weights, those every retrain starts from, are
+    the shipped detector's, as a run gets them (:func:`eal.pretraining.suite_detector`: the
+    cached copy of the shipped file), with its pretraining set for rehearsal."""
+    from eal.pretraining import suite_detector
 
-    det = Detector(config, suite_class_names(), Path(workdir))
-    det.initial_weights = next(SHIPPED_DIR.glob("*.safetensors"))
+    det = suite_detector(config, Path(workdir), progress=lambda line: None)
+    if det.provenance.get("source") not in ("shipped", "cache"):
+        raise SystemExit(f"bench: the configuration's initial detector is not the shipped "
+                         f"one ({det.provenance})")
     return det
 
 

@@ -34,7 +34,11 @@ OPTIONS = {
     "lr0.01-e20-freeze10": {},
     "lr0.005-e20-freeze10": {"retrain_lr": 0.005},
     "lr0.01-e10-freeze10": {"retrain_epochs": 10},
+    # Rehearsal of the pretraining set (the shipped detector's: 64 houses x 30 frames).
+    "rehearsal0.5": {"retrain_rehearsal": 0.5},
+    "rehearsal1": {"retrain_rehearsal": 1.0},
 }
+DEFAULT_OPTIONS = ["lr0.01-e20-freeze10", "lr0.005-e20-freeze10", "lr0.01-e10-freeze10"]
 
 
 def _views(house: int, count: int, image_size: int, seed: int):
@@ -61,10 +65,15 @@ def main() -> None:
     parser.add_argument("--houses", type=int, nargs="+", default=[1003, 1009])
     parser.add_argument("--sizes", type=int, nargs="+", default=[40, 80, 120])
     parser.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.35, 0.25])
-    parser.add_argument("--options", nargs="+", default=list(OPTIONS), choices=list(OPTIONS))
+    parser.add_argument("--options", nargs="+", default=DEFAULT_OPTIONS, choices=list(OPTIONS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--summary", type=Path, default=None, metavar="FILE.json",
+                        help="print the recipe table of an earlier --out and stop")
     args = parser.parse_args()
+    if args.summary is not None:
+        _print_summary(json.loads(args.summary.read_text())["rows"])
+        return
     if set(args.houses) & set(SWEEP_HOUSES):
         raise SystemExit(f"adaptation: houses {SWEEP_HOUSES} are the sweeps'; choose the "
                          f"recipe on others")
@@ -86,7 +95,6 @@ def main() -> None:
         frames, truths = _views(house, max(args.sizes), quick.detector.image_size, args.seed)
         with tempfile.TemporaryDirectory(prefix="eal-adaptation-bench-") as work:
             initial = shipped_detector(quick.detector, Path(work) / "initial")
-            initial.load(initial.initial_weights)
             initial_state = {k: v.clone() for k, v in
                              initial.detection_model.state_dict().items()}
             m0 = initial.evaluate(list(evals.frames), evals.labels)
@@ -130,6 +138,44 @@ def main() -> None:
                         _write(args.out, args, rows, time.perf_counter() - started_all)
     if args.out:
         _write(args.out, args, rows, time.perf_counter() - started_all)
+    _print_summary(rows)
+
+
+def choose(rows: list[dict]) -> dict:
+    """The recipe the rows support, by a rule fixed before they were measured: among the
+    (option, alpha) pairs whose mAP50 at the smallest set is at least the initial detector's on
+    every house (no dip at round 1), the one of highest mean mAP50 over houses and set sizes.
+    Returns it with every pair's mean and worst gain over the initial detector."""
+    initial = {r["house"]: r["map50"] for r in rows if r["option"] == "initial"}
+    smallest = min(r["frames"] for r in rows if r["frames"] > 0)
+    table: dict[tuple[str, float], list[dict]] = {}
+    for r in rows:
+        if r["option"] != "initial":
+            table.setdefault((r["option"], r["alpha"]), []).append(r)
+    summary = []
+    for (option, alpha), group in sorted(table.items()):
+        gains = [r["map50"] - initial[r["house"]] for r in group]
+        summary.append({
+            "option": option, "alpha": alpha, "mean_map50": float(np.mean([r["map50"]
+                                                                          for r in group])),
+            "mean_gain": float(np.mean(gains)), "worst_gain": float(min(gains)),
+            "no_dip": all(r["map50"] >= initial[r["house"]] for r in group
+                          if r["frames"] == smallest),
+            "mean_missed": float(np.mean([r["map50_missed"] - r["initial_map50_missed"]
+                                          for r in group if r.get("map50_missed") is not None]
+                                         or [np.nan]))})
+    eligible = [s for s in summary if s["no_dip"]] or summary
+    return {"chosen": max(eligible, key=lambda s: s["mean_map50"]), "pairs": summary}
+
+
+def _print_summary(rows: list[dict]) -> None:
+    result = choose(rows)
+    for s in result["pairs"]:
+        print(f"{s['option']:>22} alpha {s['alpha']:<5}: mean mAP50 {s['mean_map50']:.3f} "
+              f"(gain {s['mean_gain']:+.3f}, worst {s['worst_gain']:+.3f}; missed classes "
+              f"{s['mean_missed']:+.3f}){'' if s['no_dip'] else ' dips at the smallest set'}")
+    c = result["chosen"]
+    print(f"chosen: {c['option']} alpha {c['alpha']}")
 
 
 def _write(out: Path, args, rows: list[dict], seconds: float) -> None:
@@ -141,7 +187,8 @@ def _write(out: Path, args, rows: list[dict], seconds: float) -> None:
         "houses": args.houses, "sizes": args.sizes, "alphas": args.alphas, "seed": args.seed,
         "options": {k: OPTIONS[k] for k in args.options}, "torch_threads": torch.get_num_threads(),
         "machine": platform.machine(), "processor": platform.processor(),
-        "wall_s": round(seconds, 1), "rows": rows}, indent=1) + "\n")
+        "wall_s": round(seconds, 1), "rows": rows,
+        "recipe": choose(rows) if any(r["frames"] for r in rows) else None}, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -228,10 +228,16 @@ def test_a_reports_runs_table_stands_in_for_its_run_folders(tmp_path):
     remade = make_report(table, tmp_path / "remade", repetitions=200)
     assert (remade.parent / "map50_by_round.csv").read_text() == \
         (report.parent / "map50_by_round.csv").read_text()
-    # ... and eal repeat compares a table with a folder: every pair identical.
-    text = make_repeat_report(table, tmp_path / "runs", tmp_path / "rep",
+    # ... and eal repeat compares a table with another execution's folder (here a copy:
+    # every pair identical); with the folder it was written from, it is one execution twice.
+    import shutil
+
+    shutil.copytree(tmp_path / "runs", tmp_path / "copy")
+    text = make_repeat_report(table, tmp_path / "copy", tmp_path / "rep",
                               repetitions=100).read_text()
     assert "4 configurations" in text and "| 2 | 4 | 4 |" in text
+    with pytest.raises(eal.InputError, match="not one twice"):
+        make_repeat_report(table, tmp_path / "runs", tmp_path / "rep2", repetitions=100)
 
 
 def test_pooled_executions_are_said_in_the_report(tmp_path):

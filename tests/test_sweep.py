@@ -164,13 +164,17 @@ def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
     import hashlib
     from dataclasses import replace
 
-    from eal.config import load_config
+    from eal.config import ADDED_SETTINGS, load_config
     from eal.experiments.sweep import config_hash
     from eal.run import STARTED_CONFIG, check_same_config
 
     config = load_config("quick")
     before = config.to_dict()
-    del before["detector"]["retrain_interpolation"]
+    for path in ADDED_SETTINGS:
+        parent = before
+        for key in path[:-1]:
+            parent = parent[key]
+        del parent[path[-1]]
     digest = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:10]
     assert config_hash(config) == digest
     (tmp_path / STARTED_CONFIG).parent.mkdir(parents=True, exist_ok=True)

@@ -33,6 +33,9 @@ class RunConfig:
         agent: ``adaptive``, ``frontier``, ``sweep`` or ``random``.
         house: the adaptation house: a seed of the embedded suite (``house``), or the index
             of one of the ProcTHOR file's adaptation houses (``thor``: 0 to 9).
+        any_house: let ``house`` name a suite house that is not an adaptation house (one
+            of the pretraining houses the initial detector learnt from, or any other seed);
+            off, such a house is refused (``house`` backend).
         seed: seeds the start state, the agent, the selection and ``random``.
         eval_frames: the held-out set's size (paper: 1000).
         pool_factor: stage 1 keeps ``pool_factor * A`` candidates (paper: 3).
@@ -61,6 +64,7 @@ class RunConfig:
     score: str = "discrepancy"
     agent: str = "adaptive"
     house: int = 1000
+    any_house: bool = False
     seed: int = 0
     eval_frames: int = 1000
     pool_factor: int = 3
@@ -134,7 +138,9 @@ class RunConfig:
         return _merge(PRESETS["quick"], data, "config.json")
 
 
-ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolation"): 1.0}
+ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolation"): 1.0,
+                                              ("detector", "retrain_rehearsal"): 0.0,
+                                              ("any_house",): False}
 """Settings added after runs were recorded, by path in :meth:`RunConfig.to_dict`, with the
 default that reproduces what those runs did."""
 

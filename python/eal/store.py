@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "read_json", "round_weights",
-           "write_csv", "write_json"]
+__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "csv_text", "csv_value",
+           "markdown_text", "read_json", "round_weights", "write_csv", "write_json"]
 
 LOCK_NAME = ".lock"
 """The file a run holds locked while it writes its folder."""
@@ -45,6 +45,16 @@ def round_weights(run_dir: Path, r: int, retrained: bool = False) -> Path:
     return Path(run_dir) / "weights" / f"round_{r:02d}{suffix}.safetensors"
 
 
+def markdown_text(value: Any) -> str:
+    """Text for a Markdown report's table cell or line: ``|`` (a cell break), backticks and
+    HTML (``<script>``) escaped, line breaks folded, so a name shows as written."""
+    text = str(value).replace("\r", " ").replace("\n", " ")
+    for raw, safe in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ("|", "\\|"),
+                      ("`", "\\`")):
+        text = text.replace(raw, safe)
+    return text
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return [_plain(v) for v in value.tolist()]
@@ -69,8 +79,28 @@ def read_json(path: Path) -> Any:
     return json.loads(Path(path).read_text())
 
 
+_FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def csv_text(value: Any) -> Any:
+    """A cell for a CSV that a spreadsheet opens: a string starting with ``=``, ``+``, ``-``,
+    ``@``, a tab or a carriage return (a formula to Excel and LibreOffice: a method or model
+    name chosen by whoever wrote the sweep file) gets a leading apostrophe, which
+    spreadsheets show as text; so does one starting with an apostrophe, so that
+    :func:`csv_value` can always take exactly one off again. Other values pass."""
+    if isinstance(value, str) and value.startswith((*_FORMULA_STARTS, "'")):
+        return "'" + value
+    return value
+
+
+def csv_value(cell: str) -> str:
+    """A string cell as :func:`write_csv` wrote it, its neutralising apostrophe removed."""
+    return cell[1:] if cell.startswith("'") else cell
+
+
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
-    """Rows of scalars as CSV (the union of their keys as columns, in first-seen order)."""
+    """Rows of scalars as CSV (the union of their keys as columns, in first-seen order);
+    strings a spreadsheet would run as formulas are neutralised (:func:`csv_text`)."""
     columns: list[str] = []
     for row in rows:
         columns += [k for k in row if k not in columns]
@@ -78,7 +108,7 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     writer = csv.DictWriter(buf, fieldnames=columns)
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: _plain(v) for k, v in row.items()})
+        writer.writerow({k: csv_text(_plain(v)) for k, v in row.items()})
     atomic_write_bytes(path, buf.getvalue().encode())
 
 

@@ -281,6 +281,15 @@ pub fn batch(
 
     buffer.validate()?;
     ignore.validate()?;
+    if let Some((w, h)) = frame_size {
+        // A NaN size would make every bound check below false, so pass silently.
+        if !(w.is_finite() && h.is_finite() && w > 0.0 && h > 0.0) {
+            return Err(EalError::invalid(
+                "frame_size",
+                format!("({w}, {h}) is not a finite positive (width, height)"),
+            ));
+        }
+    }
     let m = buffer.len();
     if regions_a.len() != pairs.len() || regions_b.len() != pairs.len() {
         return Err(EalError::invalid(
@@ -488,5 +497,23 @@ mod tests {
             Some((640.0, 640.0))
         )
         .is_err());
+        // A size that is not finite and positive would pass every bound: refused.
+        for size in [
+            (f64::NAN, 640.0),
+            (f64::INFINITY, 640.0),
+            (-640.0, 640.0),
+            (640.0, 0.0),
+        ] {
+            let err = batch(
+                &buffer,
+                &[[0, 1]],
+                &[too_big],
+                &[FULL],
+                Ignore::default(),
+                Some(size),
+            )
+            .unwrap_err();
+            assert!(err.to_string().contains("frame_size"), "{err}");
+        }
     }
 }

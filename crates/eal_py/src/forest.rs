@@ -7,6 +7,9 @@ use pyo3::prelude::*;
 use crate::convert::{self, Kind};
 use crate::error::{input_error, run_detached};
 
+/// The most axes `predict_grid` returns (numpy 1.x allows 32 dimensions).
+const MAX_GRID_AXES: usize = 32;
+
 type MeanStdArrays<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>);
 
 fn arrays<'py>(py: Python<'py>, out: MeanStd, shape: &[usize]) -> PyResult<MeanStdArrays<'py>> {
@@ -132,6 +135,13 @@ impl Forest {
         values: Vec<Bound<'py, PyAny>>,
     ) -> PyResult<MeanStdArrays<'py>> {
         let shape = convert::counts(py, shape, "shape")?;
+        if shape.len() > MAX_GRID_AXES {
+            // numpy refuses arrays of more dimensions (32 before numpy 2, 64 since).
+            return Err(input_error(
+                py,
+                format!("shape: at most {MAX_GRID_AXES} axes, got {}", shape.len()),
+            ));
+        }
         let axes = convert::counts(py, axes, "axes")?;
         if axes.len() != values.len() {
             return Err(input_error(

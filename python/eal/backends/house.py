@@ -17,7 +17,15 @@ from eal.backends.base import Backend, Scene
 from eal.config import RunConfig
 from eal.detector import Detector
 from eal.envs.protocol import GroundTruth
-from eal.envs.suite import SUITE_VERSION, static_eval_set, suite_class_names, suite_env
+from eal.envs.suite import (
+    ADAPTATION_HOUSES,
+    PRETRAINING_HOUSES,
+    SUITE_VERSION,
+    static_eval_set,
+    suite_class_names,
+    suite_env,
+)
+from eal.errors import InputError
 from eal.loop import RoundLoop
 from eal.pretraining import suite_detector
 
@@ -49,6 +57,19 @@ class HouseScene(Scene):
 class HouseBackend(Backend):
     name = "house"
     suite = SUITE_VERSION
+
+    def check(self, config: RunConfig) -> None:
+        """The house must be one of the suite's adaptation houses (unless ``any_house``): a
+        pretraining house is one the initial detector already learnt from, and any other
+        seed is no house of the suite."""
+        if config.house in ADAPTATION_HOUSES or config.any_house:
+            return
+        first, last = ADAPTATION_HOUSES[0], ADAPTATION_HOUSES[-1]
+        what = ("a pretraining house: the initial detector learnt from it"
+                if config.house in PRETRAINING_HOUSES else "not a house of the suite")
+        raise InputError(f"config: house {config.house} is {what}; the suite's adaptation "
+                         f"houses are {first}-{last} (set any_house = true to adapt on "
+                         f"another seed anyway)")
 
     def run_name(self, config: RunConfig) -> str:
         return f"{config.agent}-h{config.house}"

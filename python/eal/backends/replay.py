@@ -29,6 +29,9 @@ def pretraining_set(dataset: ReplayDataset) -> Callable[[Path], Path]:
     dataset writer whose ``cache_key`` is the dataset's fingerprint)."""
     def make(root: Path) -> Path:
         pre = dataset.pretrain
+        if pre is None:
+            raise InputError("replay: the dataset has no pretraining split (pretrain.json), "
+                             "which rehearsal samples; set retrain_rehearsal = 0")
         return write_yolo_dataset(root, list(dataset.read_frames(pre.frames)), list(pre.labels),
                                   dataset.class_names)
 

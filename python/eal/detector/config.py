@@ -87,6 +87,10 @@ class DetectorConfig:
             ``(0, 1]``: the adapted detector is ``(1 - alpha) * initial + alpha * retrained``
             over every floating-point tensor (:mod:`eal.detector.adaptation`); 1 keeps the
             retrained weights as they are (the paper's protocol).
+        retrain_rehearsal: rehearsal of the initial detector's own pretraining data: each
+            retrain mixes in this many pretraining frames per annotated frame (0: none, the
+            paper), a seeded sample drawn anew for each number of annotated frames
+            (:mod:`eal.detector.rehearsal`).
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -112,6 +116,7 @@ class DetectorConfig:
     retrain_nominal_batch: int = 64
     retrain_freeze: int = 0
     retrain_interpolation: float = 1.0
+    retrain_rehearsal: float = 0.0
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -138,6 +143,7 @@ class DetectorConfig:
              "finite and >= 0"),
             ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
             ("retrain_interpolation", 0.0 < self.retrain_interpolation <= 1.0, "in (0, 1]"),
+            ("retrain_rehearsal", 0.0 <= self.retrain_rehearsal <= 100.0, "in [0, 100]"),
         ]
         for name, ok, want in checks:
             if not ok:

@@ -81,6 +81,8 @@ class Detector:
         self.weights: Path | None = None
         self.initial_weights: Path | None = None
         self.retrained_weights: Path | None = None
+        self._pretraining_set: Callable[[Path], Path] | None = None
+        self._pretraining_yaml: Path | None = None
         self.key: str | None = None
         self.provenance: dict = {}
         # predict()'s batch, sized for the device once: predict runs every step, and asking
@@ -129,6 +131,7 @@ class Detector:
         """
         key = self.config.key(self.class_names, getattr(make_dataset, "cache_key", ""))
         self.key = key
+        self._pretraining_set = make_dataset  # what rehearsal samples (written when needed)
         folder = cache_dir() / "detectors" / key
         cached = folder / f"initial{SUFFIX}"
         record = folder / "initial.json"
@@ -229,6 +232,8 @@ class Detector:
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
         initial = read_weights(self.initial_weights)
+        if self.config.retrain_rehearsal > 0:
+            data_yaml = self._with_rehearsal(Path(data_yaml), tag)
         retrained = self._train(initial, data_yaml, self.config.retrain_epochs,
                                 self.config.retrain_lr, tag,
                                 warmup_epochs=self.config.retrain_warmup_epochs,
@@ -244,6 +249,24 @@ class Detector:
                                     trained.architecture, self.class_names)
         self.load(adapted)
         return adapted
+
+    def _with_rehearsal(self, data_yaml: Path, tag: str) -> Path:
+        """``data_yaml``'s frames with a seeded sample of the pretraining set
+        (:mod:`eal.detector.rehearsal`), which is written (cached) on first use."""
+        from eal.detector.rehearsal import write_rehearsal_dataset
+
+        if self._pretraining_yaml is None:
+            if self._pretraining_set is None or self.key is None:
+                raise EalError("detector: rehearsal needs the pretraining set: build the "
+                               "detector with pretrain()")
+            self._pretraining_yaml = self._pretraining_set(
+                cache_dir() / "datasets" / f"pretrain-{self.key}")
+        data, k = write_rehearsal_dataset(self.workdir / "rehearsal" / tag, data_yaml,
+                                          self._pretraining_yaml, self.config.retrain_rehearsal,
+                                          self.config.seed, self.class_names)
+        if self.progress is not None:
+            self.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
+        return data
 
     def _train(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
                warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,

@@ -80,6 +80,11 @@ class HouseGymEnv(gymnasium.Env):
         self._visited = np.zeros((self._env.lattice.height, self._env.lattice.width), bool)
         self._steps = 0
         self._frame: np.ndarray | None = None
+        self._closed = False
+
+    def _check_open(self, what: str) -> None:
+        if self._closed:
+            raise InputError(f"gym: {what}() after close(); make a new environment")
 
     def _info(self, state: int, legal: bool, new_cell: bool) -> dict[str, Any]:
         info: dict[str, Any] = {"state": int(state),
@@ -98,6 +103,7 @@ class HouseGymEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        self._check_open("reset")
         super().reset(seed=seed)
         self._visited[:] = False
         self._steps = 0
@@ -107,9 +113,11 @@ class HouseGymEnv(gymnasium.Env):
         return obs.rgb, self._info(obs.state, True, True)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self._check_open("step")
         if self._frame is None:
             raise InputError("gym: call reset() before step()")
-        if not self.action_space.contains(action):
+        # A bool is an int to Python and to gymnasium's Discrete, but no action id.
+        if isinstance(action, bool | np.bool_) or not self.action_space.contains(action):
             raise InputError(f"gym: action must be an int in 0..7, got {action!r}")
         result = self._env.step(int(action))
         state = result.observation.state
@@ -123,7 +131,9 @@ class HouseGymEnv(gymnasium.Env):
         return None if self.render_mode is None else self._frame
 
     def close(self) -> None:
-        self._env.close()
+        if not self._closed:
+            self._env.close()
+            self._closed = True
         super().close()
 
 

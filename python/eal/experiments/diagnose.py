@@ -29,7 +29,7 @@ from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 from eal.evaluation import annotated_split, f1_score, match
 from eal.selection import stage_one
-from eal.store import atomic_write_bytes, round_weights, write_csv
+from eal.store import atomic_write_bytes, markdown_text, round_weights, write_csv
 
 __all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
            "selection_diagnostics", "spearman"]
@@ -350,7 +350,7 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
         mine = [r for r in selection_rows if r["method"] == method]
         for rnd in sorted({r["round"] for r in mine}):
             at = [r for r in mine if r["round"] == rnd]
-            lines.append(f"| {method_name(method)} | {rnd} | " + " | ".join(
+            lines.append(f"| {markdown_text(method_name(method))} | {rnd} | " + " | ".join(
                 _cell(_mean([r[c] for r in at])) for c in _SELECTION_COLUMNS) + " |")
 
     blocks: dict[tuple[int, int], list] = {}
@@ -395,7 +395,7 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
             name, conf, size, border = key
             at = [r for r in study_rows if setting(r) == key]
             region = "" if size is None else f"{size:g} / {border:g}"
-            lines.append(f"| {name} | {conf:g} | {region} | " + " | ".join(
+            lines.append(f"| {markdown_text(name)} | {conf:g} | {region} | " + " | ".join(
                 _cell(_mean([r[c] for r in at])) for c in _STUDY_COLUMNS) + " |")
     report = out / "diagnostics.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())

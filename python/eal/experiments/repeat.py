@@ -32,7 +32,7 @@ import numpy as np
 from eal.errors import InputError
 from eal.experiments.aggregate import stratified_bootstrap_ci
 from eal.experiments.report import Key, RunRecord, find_runs, method_name, source_folder
-from eal.store import atomic_write_bytes, write_csv
+from eal.store import atomic_write_bytes, markdown_text, write_csv
 
 __all__ = ["RoundNoise", "execution_noise", "make_repeat_report", "pair_runs"]
 
@@ -121,7 +121,14 @@ def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
     ``dir_b`` (each a folder of runs or a report's ``runs.csv``; default folder:
     ``dir_b/repeat``, or beside ``dir_b`` when it is a file); returns the Markdown file's
     path."""
-    pairs = pair_runs(find_runs(Path(dir_a)), find_runs(Path(dir_b)))
+    runs_a, runs_b = find_runs(Path(dir_a)), find_runs(Path(dir_b))
+    shared = {Path(r.path).resolve() for r in runs_a} & {Path(r.path).resolve() for r in runs_b}
+    if shared:
+        # The same run folders on both sides would report exactly zero noise.
+        raise InputError(f"repeat: {len(shared)} run(s) are in both {str(dir_a)!r} and "
+                         f"{str(dir_b)!r} (e.g. {str(sorted(shared)[0])!r}): give two "
+                         f"executions, not one twice")
+    pairs = pair_runs(runs_a, runs_b)
     if not pairs:
         raise InputError(f"repeat: no finished configuration is in both {str(dir_a)!r} "
                          f"and {str(dir_b)!r}")
@@ -170,7 +177,8 @@ def make_repeat_report(dir_a: Path, dir_b: Path, out: Path | None = None, *,
               "| --- | --- | --- | --- | --- | --- |"]
     for (model, method), values in sorted(by_method.items()):
         va, vb = np.array(values).T
-        lines.append(f"| {model} | {method_name(method)} | {len(values)} | {va.mean():.3f} "
+        lines.append(f"| {markdown_text(model)} | {markdown_text(method_name(method))} | "
+                     f"{len(values)} | {va.mean():.3f} "
                      f"| {vb.mean():.3f} | {np.mean(vb - va):+.3f} |")
     report = out / "repeat.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())

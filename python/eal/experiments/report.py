@@ -23,16 +23,41 @@ from eal.experiments.aggregate import (
     runs_to_separate,
     stratified_bootstrap_ci,
 )
-from eal.store import atomic_write_bytes, write_csv
+from eal.store import atomic_write_bytes, csv_value, markdown_text, write_csv
 
-__all__ = ["RUNS_TABLE", "Key", "RunRecord", "comparisons", "distinct_runs", "find_runs",
-           "make_report", "source_folder", "write_runs_table"]
+__all__ = ["METRIC_RANGES", "RUNS_TABLE", "Key", "RunRecord", "check_metric", "comparisons",
+           "distinct_runs", "find_runs", "make_report", "source_folder", "write_runs_table"]
 
 RUNS_TABLE = "runs.csv"
 """The file name of a report's table of runs (:func:`write_runs_table`)."""
 
 ROUND_METRICS = ("map50", "object_annotations", "class_entropy_bits", "f1_annot")
 """The per-round metrics a report reads, and so what ``runs.csv`` keeps of each round."""
+
+METRIC_RANGES = {"map50": (0.0, 1.0), "f1_annot": (0.0, 1.0), "class_entropy_bits": (0.0, 64.0),
+                 "object_annotations": (0.0, 1e9)}
+"""What each metric a report reads can be; anything else (``inf``, ``1e308``, a negative
+count) is a damaged or edited file, refused rather than averaged."""
+
+
+def check_metric(name: str, value, where: str) -> float | None:
+    """``value`` of metric ``name`` as a float (None for an empty one: null, NaN), or an
+    :class:`InputError` naming ``where`` when it is not a number in its range."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise InputError(f"report: {where}: {name} is {value!r}, not a number")
+    try:
+        number = float(value)
+    except ValueError as err:
+        raise InputError(f"report: {where}: {name} is {value!r}, not a number") from err
+    if number != number:  # NaN: an empty value, as write_json writes one
+        return None
+    low, high = METRIC_RANGES.get(name, (-np.inf, np.inf))
+    if not (np.isfinite(number) and low <= number <= high):
+        raise InputError(f"report: {where}: {name} = {value!r} is outside [{low:g}, {high:g}]")
+    return number
+
 
 Key = tuple[str, str, int, int]
 """A run's configuration: (model, method, house, seed)."""
@@ -91,9 +116,13 @@ def find_runs(root: Path) -> list[RunRecord]:
                 continue  # unfinished: left out
             # A replay run's "agent" is the trajectory choice, whatever the config's agent says.
             agent = "replay" if config.get("env") == "replay" else config["agent"]
+            rounds = metrics["rounds"]
+            for k, row in enumerate(rounds):
+                for name in ROUND_METRICS:
+                    check_metric(name, row.get(name), f"{str(metrics_path)!r} round {k}")
             runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
                                   config["detector"]["model"], int(config["house"]),
-                                  int(config["seed"]), metrics["rounds"]))
+                                  int(config["seed"]), rounds))
         except (AttributeError, KeyError, TypeError, ValueError) as err:
             raise InputError(f"report: {str(metrics_path.parent)!r} is not an eal run "
                              f"(config.json or metrics.json lacks {err})") from err
@@ -138,12 +167,15 @@ def _parse_runs_table(path: Path) -> list[RunRecord]:
         by_run: dict[tuple[str, tuple], list[dict]] = defaultdict(list)
         for line, row in enumerate(reader, start=2):
             try:
-                key = (row["model"], row["method"], int(row["house"]), int(row["seed"]))
+                key = (csv_value(row["model"]), csv_value(row["method"]), int(row["house"]),
+                       int(row["seed"]))
                 metrics = {"round": int(row["round"])} | {
-                    m: None if row[m] in ("", None) else float(row[m]) for m in ROUND_METRICS}
+                    m: None if row[m] in ("", None) else
+                    check_metric(m, row[m], f"{str(path)!r} line {line}")
+                    for m in ROUND_METRICS}
             except (TypeError, ValueError) as err:
                 raise InputError(f"report: {str(path)!r} line {line}: {err}") from err
-            by_run[(row["run"], key)].append(metrics)
+            by_run[(csv_value(row["run"]), key)].append(metrics)
     runs = []
     for (run, (model, method, house, seed)), rounds in by_run.items():
         rounds.sort(key=lambda m: m["round"])
@@ -204,7 +236,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     if not sources:
         raise InputError("report: no folder of runs given")
     runs, read_twice = distinct_runs([r for source in sources for r in find_runs(source)])
-    where = ", ".join(f"`{s}`" for s in sources)
+    where = ", ".join(markdown_text(s) for s in sources)
     if not runs:
         raise InputError(f"report: no finished run under {where}")
     out = Path(out) if out is not None else source_folder(sources[0]) / "report"
@@ -310,7 +342,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     for row in table_rows:
         cells = [_fmt(row[n], row[f"{n}_low"], row[f"{n}_high"])
                  for n in ("object_annotations", "class_entropy_bits", "f1_annot_pct")]
-        lines.append(f"| {row['model']} | {row['method']} | {row['runs']} | "
+        lines.append(f"| {markdown_text(row['model'])} | {markdown_text(row['method'])} | "
+                     f"{row['runs']} | "
                      + " | ".join(cells) + " |")
     if poi_rows:
         lines += ["", "## Probability of improvement (final round mAP50)", "",
@@ -319,7 +352,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
                   "(Hanley-McNeil standard error; - : a tie, no number of runs separates it).",
                   "", "| model | X | Y | P(X > Y) | runs each | runs each to separate |",
                   "| --- | --- | --- | --- | --- | --- |"]
-        lines += [f"| {r['model']} | {r['x']} | {r['y']} | "
+        lines += [f"| {markdown_text(r['model'])} | {markdown_text(r['x'])} | "
+                  f"{markdown_text(r['y'])} | "
                   f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'])} | {r['runs']} | "
                   f"{'-' if r['runs_to_separate'] is None else r['runs_to_separate']} |"
                   for r in poi_rows]

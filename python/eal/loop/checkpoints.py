@@ -185,5 +185,6 @@ class Checkpoints:
                 "from": "the initial weights", "epochs": cfg.retrain_epochs,
                 "lr": cfg.retrain_lr, "warmup_epochs": cfg.retrain_warmup_epochs,
                 "nominal_batch": cfg.retrain_nominal_batch, "freeze": cfg.retrain_freeze,
-                "interpolation_alpha": cfg.retrain_interpolation},
+                "interpolation_alpha": cfg.retrain_interpolation,
+                "rehearsal_ratio": cfg.retrain_rehearsal},
         })

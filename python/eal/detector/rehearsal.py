@@ -1,0 +1,68 @@
+"""Rehearsal: each retrain also sees a sample of the initial detector's own pretraining
+frames, so that the classes the new house's annotations do not show stay in the training set.
+
+The sample is drawn from the pretraining YOLO dataset (rendered once and cached, the one
+pretraining itself uses: the suite's pretraining houses for ``house`` and ``thor``, the
+dataset's ``pretrain.json`` split for ``replay``), seeded by the detector's seed and the
+number of annotated frames: the same round of the same run draws the same frames, a resumed
+run included. The retrain's data is a YOLO ``data.yaml`` whose ``train`` is a list of image
+files (ultralytics finds each label by the ``images`` -> ``labels`` folder convention).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from eal.errors import InputError
+
+__all__ = ["IMAGE_SUFFIXES", "dataset_images", "rehearsal_count", "write_rehearsal_dataset"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def dataset_images(data_yaml: Path) -> list[Path]:
+    """The image files of a YOLO dataset eal wrote (``images/`` beside its ``data.yaml``), in
+    name order."""
+    folder = Path(data_yaml).parent / "images"
+    if not folder.is_dir():
+        raise InputError(f"rehearsal: {str(data_yaml)!r} has no images folder beside it")
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+                  and not p.is_symlink())
+
+
+def rehearsal_count(ratio: float, annotated: int, available: int) -> int:
+    """How many pretraining frames a retrain on ``annotated`` frames mixes in: ``ratio`` per
+    annotated frame, rounded, at most ``available``."""
+    return int(min(available, round(float(ratio) * int(annotated))))
+
+
+def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, ratio: float,
+                            seed: int, class_names: Sequence[str]) -> tuple[Path, int]:
+    """A ``data.yaml`` in ``out`` training on every image of the ``annotations`` dataset and a
+    seeded sample of the ``pretraining`` one's (:func:`rehearsal_count`).
+
+    Args:
+        annotations, pretraining: ``data.yaml`` files of YOLO datasets eal wrote.
+        seed: with the number of annotated frames, seeds the sample.
+
+    Returns:
+        The new ``data.yaml`` and the number of pretraining frames in it.
+    """
+    annotated = dataset_images(annotations)
+    pool = dataset_images(pretraining)
+    k = rehearsal_count(ratio, len(annotated), len(pool))
+    rng = np.random.default_rng([int(seed), len(annotated), 0x4E4EA5])
+    chosen = [pool[i] for i in sorted(rng.choice(len(pool), size=k, replace=False))] if k else []
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    listing = out / "train.txt"
+    listing.write_text("".join(f"{p.resolve()}\n" for p in [*annotated, *chosen]))
+    entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
+    data = out / "data.yaml"
+    data.write_text(f"path: {json.dumps(str(out.resolve()))}\ntrain: train.txt\n"
+                    f"val: train.txt\nnames:\n{entries}")
+    return data, k

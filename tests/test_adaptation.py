@@ -1,0 +1,105 @@
+"""The adaptation options: weight-space interpolation against a plain-Python reference, and
+rehearsal's seeded sample of the pretraining set, then both in a real retrain."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import eal
+from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+from eal.detector.rehearsal import dataset_images, rehearsal_count, write_rehearsal_dataset
+from eal.envs.protocol import GroundTruth
+
+torch = pytest.importorskip("torch")
+from eal.detector.adaptation import interpolate  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3, allow_nan=False, width=32), min_size=1, max_size=12),
+       st.lists(st.floats(-1e3, 1e3, allow_nan=False, width=32), min_size=1, max_size=12),
+       st.floats(1e-3, 1.0))
+def test_interpolation_matches_the_formula(a, b, alpha):
+    n = min(len(a), len(b))
+    initial = {"w": torch.tensor(a[:n]), "steps": torch.tensor([3])}
+    retrained = {"w": torch.tensor(b[:n]), "steps": torch.tensor([7])}
+    out = interpolate(initial, retrained, alpha)
+    want = [(1 - alpha) * x + alpha * y for x, y in zip(a[:n], b[:n], strict=True)]
+    np.testing.assert_allclose(out["w"].numpy(), np.float32(want), rtol=1e-5, atol=1e-3)
+    assert out["steps"].tolist() == [7]  # integer tensors: the retrained network's
+    assert out["w"] is not retrained["w"]
+
+
+def test_interpolation_refuses_what_it_cannot_mix():
+    one = {"w": torch.zeros(2)}
+    for alpha in (0.0, -0.5, 1.5, float("nan")):
+        with pytest.raises(eal.InputError, match="alpha"):
+            interpolate(one, one, alpha)
+    with pytest.raises(eal.InputError, match="differ"):
+        interpolate(one, {"v": torch.zeros(2)}, 0.5)
+    with pytest.raises(eal.InputError, match="shape"):
+        interpolate(one, {"w": torch.zeros(3)}, 0.5)
+    with pytest.raises(eal.InputError, match="retrain_interpolation"):
+        DetectorConfig(retrain_interpolation=0.0)
+    with pytest.raises(eal.InputError, match="retrain_rehearsal"):
+        DetectorConfig(retrain_rehearsal=-1.0)
+
+
+def _dataset(root: Path, n: int, cls: int = 0) -> Path:
+    frames = [np.full((32, 32, 3), 10 * k % 255, np.uint8) for k in range(n)]
+    truths = [GroundTruth(np.array([[2, 2, 20, 20]], np.float32), np.array([cls]))] * n
+    return write_yolo_dataset(root, frames, truths, ["a", "b"],
+                              names=[f"{root.name}{k:03d}" for k in range(n)])
+
+
+def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
+    import yaml
+
+    pre = _dataset(tmp_path / "pre", 50, cls=1)
+    ann4 = _dataset(tmp_path / "ann4", 4)
+    ann8 = _dataset(tmp_path / "ann8", 8)
+    data, k = write_rehearsal_dataset(tmp_path / "r1", ann4, pre, 1.5, 0, ["a", "b"])
+    listed = (data.parent / "train.txt").read_text().split()
+    assert k == 6 and len(listed) == 10
+    assert all(Path(p).is_file() for p in listed)
+    assert [Path(p).name for p in listed[:4]] == [p.name for p in dataset_images(ann4)]
+    again, _ = write_rehearsal_dataset(tmp_path / "r2", ann4, pre, 1.5, 0, ["a", "b"])
+    assert (again.parent / "train.txt").read_text().split() == listed  # the same round
+    other, _ = write_rehearsal_dataset(tmp_path / "r3", ann4, pre, 1.5, 1, ["a", "b"])
+    assert (other.parent / "train.txt").read_text().split()[4:] != listed[4:]  # another seed
+    bigger, k8 = write_rehearsal_dataset(tmp_path / "r4", ann8, pre, 1.5, 0, ["a", "b"])
+    assert k8 == 12 and len((bigger.parent / "train.txt").read_text().split()) == 20
+    assert yaml.safe_load(data.read_text())["names"] == {0: "a", 1: "b"}
+    assert rehearsal_count(10.0, 8, 50) == 50  # never more than the set holds
+    assert rehearsal_count(0.0, 8, 50) == 0
+
+
+@pytest.mark.slow
+def test_a_retrain_with_rehearsal_and_interpolation(tmp_path, monkeypatch):
+    """Both options in one real ultralytics retrain: the rehearsal's frames reach the
+    training (labels of the pretraining set's class are in its label cache) and the result
+    is interpolated."""
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                            retrain_rehearsal=1.0, retrain_interpolation=0.5)
+    said = []
+    det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
+    made = []
+
+    def pretraining_set(root):
+        made.append(root)
+        return _dataset(Path(root), 12, cls=1)
+
+    det.pretrain(pretraining_set)
+    ann = _dataset(tmp_path / "ann", 4)
+    det.retrain(ann, "r1")
+    det.retrain(ann, "r2")
+    assert len(made) == 1  # the pretraining set is written once
+    assert sum("rehearsal adds 4 pretraining frames" in line for line in said) == 2
+    listed = (tmp_path / "work" / "rehearsal" / "r1" / "train.txt").read_text().split()
+    assert sum("/pre" in p or "pretrain" in p for p in listed) == 4
+    assert det.weights.name == "adapted.safetensors"

@@ -1,0 +1,130 @@
+"""Untrusted inputs that used to give silently wrong results or tracebacks: results files
+with impossible metrics, names that a spreadsheet or a Markdown viewer would run, one
+execution compared with itself, a house the detector was pretrained on, a closed Gymnasium
+environment, native kernels given sizes that pass no bound."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import eal
+from eal.experiments.report import find_runs, make_report
+
+
+def _run(root, name, score="random", house=1000, seed=0, final=0.5, model="yolov5nu.yaml"):
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "config.json").write_text(json.dumps(
+        {"score": score, "agent": "adaptive", "house": house, "seed": seed, "rounds": 1,
+         "detector": {"model": model}}))
+    rounds = [{"round": k, "map50": final * k, "object_annotations": 3 * k,
+               "class_entropy_bits": 1.0, "f1_annot": 0.5 if k else None} for k in range(2)]
+    (d / "metrics.json").write_text(json.dumps({"rounds": rounds}))
+    return d
+
+
+@pytest.mark.parametrize(("metric", "value"), [
+    ("map50", 1e308), ("map50", -0.1), ("map50", 1.5), ("object_annotations", -3),
+    ("class_entropy_bits", "abc"), ("f1_annot", [1]), ("map50", True)])
+def test_impossible_metrics_in_a_run_folder_are_refused(tmp_path, metric, value):
+    d = _run(tmp_path, "r")
+    data = json.loads((d / "metrics.json").read_text())
+    data["rounds"][1][metric] = value
+    (d / "metrics.json").write_text(json.dumps(data))
+    with pytest.raises(eal.InputError, match=f"round 1.*{metric}|{metric}.*round 1"):
+        find_runs(tmp_path)
+
+
+@pytest.mark.parametrize("value", ["inf", "-inf", "1e308", "-1"])
+def test_impossible_metrics_in_a_runs_table_are_refused_with_the_line(tmp_path, value):
+    for seed in (0, 1):
+        _run(tmp_path / "runs", f"s{seed}", seed=seed)
+    table = make_report(tmp_path / "runs", tmp_path / "rep", repetitions=50).parent / "runs.csv"
+    rows = list(csv.DictReader(table.open()))
+    rows[2]["map50"] = value
+    with table.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    with pytest.raises(eal.InputError, match="line 4"):
+        find_runs(table)
+
+
+def test_names_are_neutralised_in_csv_and_escaped_in_markdown(tmp_path):
+    for seed in (0, 1):
+        _run(tmp_path / "runs", f"s{seed}", seed=seed, model="=HYPERLINK(\"x\")|<script>")
+    report = make_report(tmp_path / "runs", tmp_path / "rep", repetitions=50)
+    text = report.read_text()
+    assert "<script>" not in text and "&lt;script&gt;" in text and "\\|" in text
+    for name in ("runs.csv", "table1.csv", "map50_by_round.csv"):
+        for row in csv.DictReader((report.parent / name).open()):
+            assert not row["model"].startswith(("=", "+", "-", "@")), name
+    # Read back, the names are what the runs said.
+    assert {r.model for r in find_runs(report.parent / "runs.csv")} == {
+        "=HYPERLINK(\"x\")|<script>"}
+
+
+def test_one_execution_is_not_compared_with_itself(tmp_path):
+    from eal.experiments.repeat import make_repeat_report
+
+    _run(tmp_path / "a", "s0")
+    with pytest.raises(eal.InputError, match="not one twice"):
+        make_repeat_report(tmp_path / "a", tmp_path / "a")
+    table = make_report(tmp_path / "a", tmp_path / "rep", repetitions=50).parent / "runs.csv"
+    with pytest.raises(eal.InputError, match="not one twice"):
+        make_repeat_report(tmp_path / "a", table)
+
+
+@pytest.mark.parametrize(("house", "message"), [
+    (5, "pretraining house"), (123456789, "not a house of the suite")])
+def test_a_house_outside_the_adaptation_houses_is_refused(tmp_path, house, message, capsys):
+    from eal.cli import main
+
+    assert main(["run", "--house", str(house), "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "1000-1009" in err and "any_house" in err
+    assert not (tmp_path / "run").exists()
+    from eal.backends import get_backend
+    from eal.config import load_config
+
+    config = load_config("quick", overrides={"house": house, "any_house": True})
+    get_backend("house").check(config)  # asked for explicitly: allowed
+
+
+def test_a_closed_gym_env_and_bool_actions_are_input_errors():
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("mujoco")
+    from eal.envs.gym import HouseGymEnv
+
+    env = HouseGymEnv(image_size=64)
+    env.reset(seed=0)
+    for action in (True, np.bool_(False)):
+        with pytest.raises(eal.InputError, match="action"):
+            env.step(action)
+    env.step(1)
+    env.close()
+    env.close()  # twice is fine
+    with pytest.raises(eal.InputError, match="after close"):
+        env.step(1)
+    with pytest.raises(eal.InputError, match="after close"):
+        env.reset()
+
+
+@pytest.mark.parametrize("size", [(float("nan"), 640.0), (float("inf"), 640.0),
+                                  (-640.0, 640.0), (640.0, 0.0)])
+def test_discrepancy_batch_refuses_a_frame_size_that_bounds_nothing(size):
+    boxes = np.array([[10.0, 10.0, 50.0, 50.0]])
+    with pytest.raises(eal.InputError, match="frame_size"):
+        eal.discrepancy_batch(boxes, [0], [0, 1, 1], [[0, 1]], [[0, 0, 700, 640]],
+                              [[0, 0, 640, 640]], frame_size=size)
+
+
+def test_predict_grid_refuses_more_axes_than_numpy_holds():
+    rng = np.random.default_rng(0)
+    forest = eal.Forest.fit(rng.normal(size=(20, 2)), rng.normal(size=20), n_trees=2, seed=0)
+    with pytest.raises(eal.InputError, match="at most 32 axes"):
+        forest.predict_grid([1] * 65, [0, 1], [np.zeros(1), np.zeros(1)])
