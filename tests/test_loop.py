@@ -340,8 +340,9 @@ def test_checkpoints_are_ordered_by_round_number_not_as_text(tmp_path, resnet_fi
                         rounds=1)
     state = json.loads((tmp_path / "run" / "state" / "round_01.json").read_text())
     for r in (99, 100):  # as text, "round_100" sorts before "round_99"
+        metrics = state["metrics"] + [{"round": k} for k in range(len(state["metrics"]), r + 1)]
         (tmp_path / "run" / "state" / f"round_{r:02d}.json").write_text(
-            json.dumps({**state, "round": r}))
+            json.dumps({**state, "round": r, "metrics": metrics}))
         (tmp_path / "run" / "weights" / f"round_{r:02d}.safetensors").write_text("1")
     assert [r for r, _ in loop._checkpoints()][:2] == [100, 99]
 
@@ -379,3 +380,83 @@ def test_a_run_folder_belongs_to_one_run(tmp_path, monkeypatch, capsys):
     assert main(["run", "--resume", str(out)]) == 2
     err = capsys.readouterr().err
     assert "started with other settings" in err and "score 'discrepancy' -> 'oracle'" in err
+
+
+@pytest.mark.parametrize(("change", "why"), [
+    ({"annotated": [0, 0]}, "annotated frames"),
+    ({"annotated": [10_000]}, "annotated frames"),
+    ({"annotated": ["a"]}, "annotated frames"),
+    ({"rng": {"bit_generator": "PCG64", "state": "junk"}}, "generator state"),
+    ({"rng": 5}, "generator state"),
+    ({"class_ap": [0.1]}, "per-class AP"),
+    ({"class_ap": "x"}, "per-class AP"),
+    ({"metrics": []}, "metrics"),
+    ({"buffer_states": [10**12], "annotated": []}, "outside the lattice"),
+    ({"buffer_states": "abc", "annotated": []}, "not a list"),
+    ({"trajectory": [-1]}, "trajectory"),
+    ({"visited": [10**9]}, "visited"),
+    ({"agent": []}, "agent state"),
+])
+def test_a_checkpoint_with_wrong_contents_falls_back_and_says_why(tmp_path, resnet_file,
+                                                                    change, why):
+    out = tmp_path / "run"
+    _fake_run(out, SavingFakeDetector(5, tmp_path / "w1"), resnet_file, rounds=2)
+    path = out / "state" / "round_02.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), **change}))
+    lines: list[str] = []
+    _, metrics = _fake_run(out, SavingFakeDetector(5, tmp_path / "w2"), resnet_file, rounds=2,
+                           resume=True, lines=lines)
+    assert any("round 2 is damaged" in line and why in line for line in lines), lines
+    assert any("resuming after round 1" in line for line in lines)
+    assert [m["round"] for m in metrics] == [0, 1, 2]
+
+
+@pytest.mark.parametrize("damage", ["truncated", "object array", "wrong offsets",
+                                    "bad class"])
+def test_damaged_saved_predictions_are_predicted_again(tmp_path, resnet_file, damage):
+    out = tmp_path / "run"
+    _fake_run(out, SavingFakeDetector(5, tmp_path / "w1"), resnet_file, rounds=2)
+    path = out / "state" / "predictions_02.npz"
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:50])
+    else:
+        with np.load(path) as data:
+            arrays = dict(data)
+        if damage == "object array":
+            arrays["boxes"] = np.array([object()] * 4, dtype=object)
+        elif damage == "wrong offsets":
+            arrays["offsets"] = arrays["offsets"][::-1].copy()
+        else:
+            arrays["classes"] = np.full_like(arrays["classes"], 99)
+        np.savez(path.with_suffix(""), **arrays)  # numpy adds .npz
+    lines: list[str] = []
+    _, metrics = _fake_run(out, SavingFakeDetector(5, tmp_path / "w2"), resnet_file, rounds=3,
+                           resume=True, lines=lines)
+    assert any("saved predictions of round 2" in line for line in lines), lines
+    assert [m["round"] for m in metrics] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("damage", ["float64", "truncated", "pickle", "wrong shape"])
+def test_damaged_frame_files_are_rendered_again(tmp_path, damage):
+    from eal.frames import FrameStore, frame_file_ok
+
+    store = FrameStore(tmp_path / "frames")
+    for k in range(3):
+        store.append(np.full((8, 8, 3), k, np.uint8), key=k)
+    paths = sorted((tmp_path / "frames").glob("frame_*.npy"))
+    assert all(frame_file_ok(p) for p in paths)
+    bad = paths[1]
+    if damage == "float64":
+        np.save(bad, np.zeros((8, 8, 3)))
+    elif damage == "truncated":
+        bad.write_bytes(bad.read_bytes()[:-10])
+    elif damage == "pickle":
+        np.save(bad, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    else:
+        np.save(bad, np.zeros((8, 8), np.uint8))
+    assert not frame_file_ok(bad)
+    again = FrameStore(tmp_path / "frames")
+    assert not again.adopt([0, 1, 2])  # the caller renders them again
+    with pytest.raises(eal.InputError, match="frames"):
+        store._recent.clear()
+        store[1]

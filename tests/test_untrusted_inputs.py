@@ -128,3 +128,38 @@ def test_predict_grid_refuses_more_axes_than_numpy_holds():
     forest = eal.Forest.fit(rng.normal(size=(20, 2)), rng.normal(size=20), n_trees=2, seed=0)
     with pytest.raises(eal.InputError, match="at most 32 axes"):
         forest.predict_grid([1] * 65, [0, 1], [np.zeros(1), np.zeros(1)])
+
+
+@pytest.mark.parametrize("argv", [
+    ["report", "RUNS", "--out", "FILE"], ["repeat", "RUNS", "RUNS", "--out", "FILE"],
+    ["sweep", "--config", "SWEEP", "--out", "FILE"], ["pretrain", "--out", "FILE"],
+    ["record", "--out", "FILE"], ["run", "--out", "FILE"], ["diagnose", "RUNS", "--out", "FILE"],
+    ["report", "RUNS", "--seed", "-1"], ["repeat", "RUNS", "RUNS", "--seed", "-1"],
+    ["sweep", "--config", "SWEEP", "--out", "DIR", "--workers", "10000000000"],
+    ["sweep", "--config", "SWEEP", "--out", "DIR", "--workers", "0"],
+])
+def test_bad_arguments_exit_2_before_any_work(tmp_path, argv, capsys):
+    from eal.cli import main
+
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder")
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('scores = ["random"]\n')
+    _run(tmp_path / "runs", "s0")
+    names = {"FILE": str(afile), "RUNS": str(tmp_path / "runs"), "SWEEP": str(sweep),
+             "DIR": str(tmp_path / "new")}
+    with pytest.raises(SystemExit) as stop:
+        main([names.get(a, a) for a in argv])
+    assert stop.value.code == 2
+    assert "a file, not a folder" in capsys.readouterr().err or "seed" in str(argv) \
+        or "workers" in str(argv)
+    assert afile.read_text() == "not a folder" and not (tmp_path / "new").exists()
+
+
+def test_a_sweep_axis_listing_a_value_twice_is_refused(tmp_path):
+    from eal.experiments.sweep import load_sweep
+
+    path = tmp_path / "s.toml"
+    path.write_text("seeds = [0, 0]\n")
+    with pytest.raises(eal.InputError, match="seeds lists 0 more than once"):
+        load_sweep(path)

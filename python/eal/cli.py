@@ -59,6 +59,37 @@ def _start(args: argparse.Namespace) -> int:
     return 0
 
 
+
+def _folder(text: str) -> str:
+    """An ``--out`` folder: new, or an existing folder (never a file)."""
+    from pathlib import Path
+
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, not a folder")
+    return text
+
+
+def _seed(text: str) -> int:
+    """A seed: an integer in [0, 2**63)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"a seed must be in [0, 2**63), got {value}")
+    return value
+
+
+def _workers(text: str) -> int:
+    """A number of local worker processes: 1 to 1024."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= value <= 1024:
+        raise argparse.ArgumentTypeError(f"workers must be in [1, 1024], got {value}")
+    return value
+
 PRETRAIN_OPTIONS = {
     # option: (DetectorConfig field, type, help)
     "model": ("model", str, "a yaml name (yolov5nu.yaml, yolov5su.yaml, ...) or a weights "
@@ -213,8 +244,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="a yaml name (yolov5nu.yaml, ...) or a weights file (.safetensors)")
     p.add_argument("--house", type=int, default=None,
                    help="adaptation house: a suite seed (1000-1009), or 0-9 with --env thor")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--out", default=None, help="the run directory")
+    p.add_argument("--seed", type=_seed, default=None)
+    p.add_argument("--out", type=_folder, default=None, help="the run directory")
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (its config.json)")
     p.add_argument("--overwrite", action="store_true",
@@ -235,26 +266,26 @@ def main(argv: list[str] | None = None) -> int:
                      help="skip the evaluation on the adaptation houses")
     pre.add_argument("--curve-every", type=int, default=0, metavar="K",
                      help="keep a checkpoint every K epochs and add the learning curve")
-    pre.add_argument("--out", default=None,
+    pre.add_argument("--out", type=_folder, default=None,
                      help="also copy the weights and card here (OUT/initial.safetensors, "
                           "OUT/card.json)")
     pre.set_defaults(handler=_pretrain)
     rec = sub.add_parser("record", help="film a replay dataset in an embedded MuJoCo house")
-    rec.add_argument("--out", required=True, help="the new dataset's folder")
+    rec.add_argument("--out", type=_folder, required=True, help="the new dataset's folder")
     rec.add_argument("--house", type=int, default=1000)
     rec.add_argument("--trajectories", type=int, default=50)
     rec.add_argument("--steps", type=int, default=200)
     rec.add_argument("--heldout", type=int, default=200)
     rec.add_argument("--pretrain", type=int, default=100)
     rec.add_argument("--image-size", type=int, default=640)
-    rec.add_argument("--seed", type=int, default=0)
+    rec.add_argument("--seed", type=_seed, default=0)
     rec.set_defaults(handler=_record)
     w = sub.add_parser("sweep", help="scores x agents x houses x seeds x models, resumable")
     w.add_argument("--config", required=True, help="the sweep file (.toml or .json)")
     w.add_argument("--preset", default="quick")
-    w.add_argument("--out", required=True, help="the sweep's folder")
+    w.add_argument("--out", type=_folder, required=True, help="the sweep's folder")
     w.add_argument("--executor", default="local", choices=["local", "ray"])
-    w.add_argument("--workers", type=int, default=None, help="local processes")
+    w.add_argument("--workers", type=_workers, default=None, help="local processes (1-1024)")
     w.add_argument("--address", default=None, help="a Ray cluster (default: a local one)")
     w.add_argument("--houses", default=None, metavar="FILE",
                    help="a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
@@ -264,18 +295,18 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
                                       "of every finished run under DIR (several: pooled)")
     r.add_argument("dir", nargs="+", help="a folder of runs, or the runs.csv of a report")
-    r.add_argument("--out", default=None, help="default: the first DIR/report")
+    r.add_argument("--out", type=_folder, default=None, help="default: the first DIR/report")
     r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=_seed, default=0)
     r.set_defaults(handler=_report)
     e = sub.add_parser("repeat", help="the same runs executed twice (folders A and B): how far "
                                       "each configuration moves between executions against "
                                       "between seeds")
     e.add_argument("a", help="a folder of runs, or the runs.csv of a report")
     e.add_argument("b", help="the same, for the other execution")
-    e.add_argument("--out", default=None, help="default: B/repeat")
+    e.add_argument("--out", type=_folder, default=None, help="default: B/repeat")
     e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--seed", type=_seed, default=0)
     e.set_defaults(handler=_repeat)
     cw = sub.add_parser("convert-weights", help="an ultralytics .pt you trust -> an eal "
                                                  ".safetensors (tensors only)")
@@ -288,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
                                         "every finished run under DIR selected, and (with "
                                         "--score-study) how each score ranks its frames")
     d.add_argument("dir")
-    d.add_argument("--out", default=None, help="default: DIR/diagnostics")
+    d.add_argument("--out", type=_folder, default=None, help="default: DIR/diagnostics")
     d.add_argument("--score-study", action="store_true",
                    help="re-render each run's candidates and rank them by every score "
                         "against the detector's real errors")

@@ -27,6 +27,30 @@ from eal.errors import InputError
 __all__ = ["FrameStore"]
 
 
+def frame_file_ok(path: Path) -> bool:
+    """Whether ``path`` is a regular ``.npy`` file holding a whole uint8 ``(H, W, 3)`` array
+    (its header read, its length checked; no pickle)."""
+    import stat
+
+    try:
+        st = path.lstat()
+        if not stat.S_ISREG(st.st_mode):
+            return False
+        with open(path, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            elif version == (2, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            else:
+                return False
+            offset = fh.tell()
+    except (OSError, ValueError, SyntaxError):
+        return False
+    return (dtype == np.uint8 and len(shape) == 3 and shape[2] == 3 and not fortran
+            and st.st_size == offset + int(np.prod(shape)))
+
+
 class FrameStore(Sequence[np.ndarray]):
     """Frames by id ``0..len-1``, uint8 ``(H, W, 3)`` each.
 
@@ -105,7 +129,7 @@ class FrameStore(Sequence[np.ndarray]):
         if self.folder is None or len(self):
             return False
         names = [self._name(k) for k in keys]
-        if not all(self._path(k, key).is_file() for k, key in enumerate(names)):
+        if not all(frame_file_ok(self._path(k, key)) for k, key in enumerate(names)):
             return False
         self._keys = names
         for path in self.folder.glob("frame_*"):  # what the attempt wrote after its checkpoint
@@ -158,7 +182,14 @@ class FrameStore(Sequence[np.ndarray]):
         if self.reader is not None:
             rgb = np.asarray(self.reader(self._refs[index]), np.uint8)
         else:
-            rgb = np.load(self._path(index, self._keys[index]), allow_pickle=False)
+            path = self._path(index, self._keys[index])
+            try:
+                rgb = np.load(path, allow_pickle=False)
+            except (OSError, ValueError) as err:
+                raise InputError(f"frames: {str(path)!r} is not readable ({err})") from err
+            if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+                raise InputError(f"frames: {str(path)!r} holds a {rgb.dtype} array of shape "
+                                 f"{rgb.shape}, not a uint8 (H, W, 3) frame")
         self._remember(index, rgb)
         return rgb
 

@@ -61,6 +61,10 @@ def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
             kind = "names"
         if bad:
             raise InputError(f"sweep: {name} must be {kind}, got {bad[0]!r}")
+        twice = sorted({str(v) for v in values if values.count(v) > 1})
+        if twice:
+            # Two runs of one configuration would share one folder (and two workers race).
+            raise InputError(f"sweep: {name} lists {', '.join(twice)} more than once")
     base = apply_settings(load_config(preset), data, str(path))
     return SweepSpec(
         base=base,

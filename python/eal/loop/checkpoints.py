@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import itertools
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -90,16 +91,37 @@ class Checkpoints:
         })
 
     def _load_predictions(self, r: int) -> list[Detections] | None:
+        """Round ``r``'s saved predictions, checked (arrays, dtypes, shapes, offsets, finite
+        boxes, known classes); None when missing or damaged (said): the caller predicts
+        again."""
         path = self.out / "state" / f"predictions_{r:02d}.npz"
         if not path.exists():
             return None
-        with np.load(path) as data:
-            offsets = data["offsets"]
-            if len(offsets) != len(self.buffer) + 1:
-                return None
-            return [Detections(data["boxes"][a:b], data["classes"][a:b], data["scores"][a:b],
-                               data["probs"][a:b])
-                    for a, b in itertools.pairwise(offsets)]
+        n_classes = len(self.detector.class_names)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: np.asarray(data[k]) for k in ("boxes", "classes", "scores",
+                                                           "probs", "offsets")}
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+            self.progress(f"resume: saved predictions of round {r} unreadable ({err}); "
+                          f"predicting again")
+            return None
+        boxes, classes, scores = arrays["boxes"], arrays["classes"], arrays["scores"]
+        probs, offsets = arrays["probs"], arrays["offsets"]
+        n = len(boxes)
+        ok = (boxes.dtype.kind == "f" and boxes.shape == (n, 4) and np.isfinite(boxes).all()
+              and classes.dtype.kind in "iu" and classes.shape == (n,)
+              and (n == 0 or (classes.min() >= 0 and classes.max() < n_classes))
+              and scores.dtype.kind == "f" and scores.shape == (n,)
+              and probs.dtype.kind == "f" and probs.shape == (n, n_classes)
+              and offsets.dtype.kind in "iu" and offsets.shape == (len(self.buffer) + 1,)
+              and offsets[0] == 0 and offsets[-1] == n and (np.diff(offsets) >= 0).all())
+        if not ok:
+            self.progress(f"resume: saved predictions of round {r} do not fit the buffer; "
+                          f"predicting again")
+            return None
+        return [Detections(boxes[a:b], classes[a:b], scores[a:b], probs[a:b])
+                for a, b in itertools.pairwise(offsets.tolist())]
 
     def _checkpoints(self) -> list[tuple[int, dict]]:
         """The intact round checkpoints, newest first: a damaged one (unreadable, of another
@@ -121,6 +143,8 @@ class Checkpoints:
                     problem = "fields are missing"
                 elif r > 0 and not round_weights(self.out, r).is_file():
                     problem = "its weights are missing"
+                else:
+                    problem = self._state_problem(state, r)
             except (OSError, ValueError) as err:
                 problem = f"unreadable: {err}"
             if problem is None:
@@ -152,6 +176,40 @@ class Checkpoints:
         self._restore_extra(state)  # may draw from self.rng (the random score): restore it after
         self.rng.bit_generator.state = state["rng"]
         return r
+
+    def _state_problem(self, state: dict, r: int) -> str | None:
+        """What is wrong with a round checkpoint's contents (None: nothing): the types, sizes
+        and ranges every loop's restore relies on, then the subclass's own
+        (:meth:`_extra_problem`)."""
+        def ints(value) -> bool:
+            return isinstance(value, list) and all(
+                isinstance(v, int) and not isinstance(v, bool) for v in value)
+
+        buffer_states = state["buffer_states"]
+        if not isinstance(buffer_states, list):
+            return "its buffer is not a list"
+        annotated = state["annotated"]
+        if not ints(annotated) or len(set(annotated)) != len(annotated) or any(
+                not 0 <= f < len(buffer_states) for f in annotated):
+            return "its annotated frames are not distinct frames of its buffer"
+        try:
+            np.random.PCG64().state = state["rng"]  # a throwaway generator checks it
+        except (TypeError, ValueError, KeyError) as err:
+            return f"its generator state is not one ({err})"
+        class_ap = state["class_ap"]
+        if not (isinstance(class_ap, list) and len(class_ap) == len(self.detector.class_names)
+                and all(isinstance(v, int | float) and not isinstance(v, bool)
+                        and np.isfinite(v) for v in class_ap)):
+            return "its per-class AP is not a number per class"
+        metrics = state["metrics"]
+        if not (isinstance(metrics, list) and len(metrics) == r + 1 and all(
+                isinstance(m, dict) and m.get("round") == k for k, m in enumerate(metrics))):
+            return f"its metrics are not rounds 0 to {r}"
+        return self._extra_problem(state)
+
+    def _extra_problem(self, state: dict) -> str | None:
+        """What is wrong with the subclass's part of a checkpoint (None: nothing)."""
+        return None
 
     def _load_round_weights(self, r: int) -> bool:
         """Loads round ``r``'s saved weights; False (and said) when they are not usable."""

@@ -110,6 +110,28 @@ class RoundLoop(ActiveLearningRounds):
                 "visited": np.flatnonzero(self.visited).tolist(),
                 "agent": self.agent.state_dict()}
 
+    def _extra_problem(self, state: dict) -> str | None:
+        n_states = self.env.lattice.n_states
+        n_cells = self.visited.size
+
+        def states(value, high) -> bool:
+            return isinstance(value, list) and all(
+                isinstance(v, int) and not isinstance(v, bool) and 0 <= v < high
+                for v in value)
+
+        if not states(state["buffer_states"], n_states):
+            return "its buffer names states outside the lattice"
+        if not {"env_state", "trajectory", "visited", "agent"} <= state.keys():
+            return "fields are missing"
+        if not states([state["env_state"]], n_states) or not states(state["trajectory"],
+                                                                     n_states):
+            return "its trajectory names states outside the lattice"
+        if not states(state["visited"], n_cells):
+            return "its visited cells are outside the house"
+        if not isinstance(state["agent"], dict):
+            return "its agent state is not a mapping"
+        return None
+
     def _restore_buffer(self, state: dict) -> None:
         states = [int(s) for s in state["buffer_states"]]
         if self.buffer.adopt(states):  # the frames the interrupted attempt wrote
