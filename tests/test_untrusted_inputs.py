@@ -163,3 +163,41 @@ def test_a_sweep_axis_listing_a_value_twice_is_refused(tmp_path):
     path.write_text("seeds = [0, 0]\n")
     with pytest.raises(eal.InputError, match="seeds lists 0 more than once"):
         load_sweep(path)
+
+
+@pytest.mark.parametrize("junk", ["directory", "not utf-8", "rounds not dicts", "fifo",
+                                  "dev zero", "deep", "map50 text"])
+def test_junk_metrics_files_are_input_errors(tmp_path, junk):
+    import os
+
+    d = _run(tmp_path, "r")
+    metrics = d / "metrics.json"
+    metrics.unlink()
+    if junk == "directory":
+        metrics.mkdir()
+    elif junk == "not utf-8":
+        metrics.write_bytes(b"\xff\xfe{}")
+    elif junk == "rounds not dicts":
+        metrics.write_text(json.dumps({"rounds": [1, 2]}))
+    elif junk == "fifo":
+        os.mkfifo(metrics)  # reading it would wait for a writer forever
+    elif junk == "dev zero":
+        metrics.symlink_to("/dev/zero")  # reading it would never end
+    elif junk == "deep":
+        metrics.write_text("[" * 200_000 + "]" * 200_000)
+    else:
+        metrics.write_text(json.dumps({"rounds": [{"map50": "x"}, {"map50": "y"}]}))
+    with pytest.raises(eal.InputError):
+        find_runs(tmp_path)
+
+
+def test_junk_run_files_are_input_errors_in_diagnose(tmp_path):
+    pytest.importorskip("mujoco")
+    from eal.experiments.diagnose import diagnose
+
+    d = _run(tmp_path / "runs", "r")
+    (d / "trajectory.json").write_text(json.dumps({"states": "not a list of states"}))
+    (d / "selections").mkdir()
+    (d / "selections" / "round_01.json").write_text(json.dumps({"selected": [{"nope": 1}]}))
+    with pytest.raises(eal.InputError, match="diagnose"):
+        diagnose(tmp_path / "runs", progress=lambda line: None)

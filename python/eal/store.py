@@ -75,8 +75,34 @@ def write_json(path: Path, value: Any) -> None:
     atomic_write_bytes(path, (json.dumps(_plain(value), indent=2) + "\n").encode())
 
 
-def read_json(path: Path) -> Any:
-    return json.loads(Path(path).read_text())
+MAX_JSON_BYTES = 256 << 20
+"""The largest JSON file eal reads (a run's largest, a long trajectory, is a few MB)."""
+
+
+def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES) -> Any:
+    """A JSON file's value, read only when it is a regular file (never a FIFO, which would
+    hang, nor a device such as ``/dev/zero``, which never ends) of at most ``max_bytes``.
+
+    Raises:
+        OSError: it cannot be read, or is not a regular file.
+        ValueError: it is too large, not UTF-8, not JSON, or nested too deeply to parse.
+    """
+    import stat
+
+    path = Path(path)
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise OSError(f"{str(path)!r} is not a regular file")
+    if st.st_size > max_bytes:
+        raise ValueError(f"{str(path)!r} is larger than {max_bytes} bytes")
+    with open(path, "rb") as fh:
+        data = fh.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise ValueError(f"{str(path)!r} is larger than {max_bytes} bytes")
+    try:
+        return json.loads(data.decode("utf-8"))
+    except RecursionError:
+        raise ValueError(f"{str(path)!r} is nested too deeply") from None
 
 
 _FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")

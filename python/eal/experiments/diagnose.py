@@ -17,7 +17,7 @@ Two kinds of measurement, both read from finished run folders:
 
 from __future__ import annotations
 
-import json
+import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -29,7 +29,7 @@ from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 from eal.evaluation import annotated_split, f1_score, match
 from eal.selection import stage_one
-from eal.store import atomic_write_bytes, markdown_text, round_weights, write_csv
+from eal.store import atomic_write_bytes, markdown_text, read_json, round_weights, write_csv
 
 __all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
            "selection_diagnostics", "spearman"]
@@ -37,9 +37,25 @@ __all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
 
 def _read(path: Path) -> dict:
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as err:
+        value = read_json(path)
+    except (OSError, ValueError) as err:
         raise InputError(f"diagnose: cannot read {str(path)!r}: {err}") from err
+    if not isinstance(value, dict):
+        raise InputError(f"diagnose: {str(path)!r} is not a JSON object")
+    return value
+
+
+@contextlib.contextmanager
+def _run_files(run_dir: Path):
+    """A run folder whose files (trajectory, selections, oracle answers, annotations) do not
+    hold what eal writes is an :class:`InputError` naming it, not a traceback."""
+    try:
+        yield
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+        if isinstance(err, InputError):
+            raise
+        raise InputError(f"diagnose: {str(run_dir)!r} holds a file eal did not write as it "
+                         f"is ({type(err).__name__}: {err})") from err
 
 
 def _house_lattice(house: int):
@@ -335,9 +351,10 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     selection_rows = []
     for run in runs:
         lattice = lattices.setdefault(run.house, _house_lattice(run.house))
-        for row in selection_diagnostics(run.path, lattice=lattice):
-            selection_rows.append({"method": run.method, "house": run.house, "seed": run.seed,
-                                   **row})
+        with _run_files(run.path):
+            for row in selection_diagnostics(run.path, lattice=lattice):
+                selection_rows.append({"method": run.method, "house": run.house,
+                                       "seed": run.seed, **row})
     write_csv(out / "selection.csv", selection_rows)
 
     lines = ["# eal diagnostics", "",
@@ -374,8 +391,10 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
         study_rows = []
         for k, run in enumerate(studied, 1):
             progress(f"score study {k}/{len(studied)}: {run.path.name}")
-            for row in score_study(run.path, round_index=round_index,
-                                   confidences=confidences, progress=progress):
+            with _run_files(run.path):
+                rows = score_study(run.path, round_index=round_index,
+                                   confidences=confidences, progress=progress)
+            for row in rows:
                 study_rows.append({"run": run.path.name, "house": run.house,
                                    "seed": run.seed, **row})
         write_csv(out / "score_study.csv", study_rows)

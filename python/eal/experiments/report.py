@@ -9,7 +9,6 @@ round. Outputs: PNG figures, CSV files and a Markdown report that embeds them.
 from __future__ import annotations
 
 import csv
-import json
 from collections import Counter, defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,7 +22,7 @@ from eal.experiments.aggregate import (
     runs_to_separate,
     stratified_bootstrap_ci,
 )
-from eal.store import atomic_write_bytes, csv_value, markdown_text, write_csv
+from eal.store import atomic_write_bytes, csv_value, markdown_text, read_json, write_csv
 
 __all__ = ["METRIC_RANGES", "RUNS_TABLE", "Key", "RunRecord", "check_metric", "comparisons",
            "distinct_runs", "find_runs", "make_report", "source_folder", "write_runs_table"]
@@ -106,12 +105,16 @@ def find_runs(root: Path) -> list[RunRecord]:
         if not config_path.exists():
             continue
         try:
-            config = json.loads(config_path.read_text())
-            metrics = json.loads(metrics_path.read_text())
-        except json.JSONDecodeError as err:
+            config = read_json(config_path)
+            metrics = read_json(metrics_path)
+        except (OSError, ValueError) as err:
             raise InputError(f"report: {str(metrics_path.parent)!r} has a broken file: {err}") \
                 from err
         try:
+            if not (isinstance(config, dict) and isinstance(metrics, dict)
+                    and isinstance(metrics.get("rounds", []), list)
+                    and all(isinstance(m, dict) for m in metrics.get("rounds", []))):
+                raise TypeError("a JSON object of rounds")
             if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
                 continue  # unfinished: left out
             # A replay run's "agent" is the trajectory choice, whatever the config's agent says.

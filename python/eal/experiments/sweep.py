@@ -26,6 +26,7 @@ from eal.config import (
     without_added_defaults,
 )
 from eal.errors import InputError
+from eal.store import read_json
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "some_seeds"]
 
@@ -117,8 +118,8 @@ def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
 def _holds(out: Path, config: RunConfig) -> bool:
     """Whether the run directory ``out`` was started with exactly ``config``."""
     try:
-        saved = json.loads((out / "config.json").read_text())
-    except (OSError, json.JSONDecodeError):
+        saved = read_json(out / "config.json")
+    except (OSError, ValueError):
         return False
     for key in RUN_RECORD_KEYS:
         saved.pop(key, None)
@@ -127,8 +128,10 @@ def _holds(out: Path, config: RunConfig) -> bool:
 
 def is_finished(out: Path, config: RunConfig) -> bool:
     try:
-        metrics = json.loads((out / "metrics.json").read_text())
-    except (OSError, json.JSONDecodeError):
+        metrics = read_json(out / "metrics.json")
+    except (OSError, ValueError):
+        return False
+    if not isinstance(metrics, dict) or not isinstance(metrics.get("rounds", []), list):
         return False
     return _holds(out, config) and len(metrics.get("rounds", [])) == config.rounds + 1
 
