@@ -201,3 +201,115 @@ def test_junk_run_files_are_input_errors_in_diagnose(tmp_path):
     (d / "selections" / "round_01.json").write_text(json.dumps({"selected": [{"nope": 1}]}))
     with pytest.raises(eal.InputError, match="diagnose"):
         diagnose(tmp_path / "runs", progress=lambda line: None)
+
+
+@pytest.fixture(scope="module")
+def replay_dataset(tmp_path_factory):
+    pytest.importorskip("mujoco")
+    from eal.envs.replay import record_house_dataset
+
+    root = tmp_path_factory.mktemp("replay") / "ds"
+    record_house_dataset(root, trajectories=2, steps=4, heldout=2, pretrain=0, image_size=64,
+                         progress=False)
+    return root
+
+
+def _edited_copy(src, dst, edit):
+    import shutil
+
+    shutil.copytree(src, dst)
+    edit(dst)
+    return dst
+
+
+@pytest.mark.parametrize(("case", "message"), [
+    ("lattice text", "lattice must be a table"),
+    ("cell infinite", "cell_m"),
+    ("cell tiny", "cell_m"),
+    ("class a list", "unknown class"),
+    ("class a dict", "unknown class"),
+    ("deep json", "nested too deeply"),
+    ("pose far", "within 10000 m"),
+    ("height a list", "height"),
+    ("huge camera", "outside 16 to 16384"),
+])
+def test_bad_replay_datasets_are_refused_with_the_problem(tmp_path, replay_dataset, case,
+                                                          message):
+    from eal.envs.replay import load_replay
+
+    def edit(root):
+        meta_path = root / "dataset.json"
+        meta = json.loads(meta_path.read_text())
+        trajectory_path = root / meta["trajectories"][0]
+        trajectory = json.loads(trajectory_path.read_text())
+        heldout_path = root / meta.get("heldout", "heldout.json")
+        heldout = json.loads(heldout_path.read_text())
+        if case == "lattice text":
+            meta["lattice"] = "abc"
+        elif case == "cell infinite":
+            meta["lattice"]["cell_m"] = float("inf")
+        elif case == "cell tiny":
+            meta["lattice"]["cell_m"] = 1e-300
+        elif case.startswith("class a"):
+            label = {"class": ["apple"] if case.endswith("list") else {"a": 1},
+                     "box": [1, 1, 10, 10]}
+            heldout["labels"][0] = [label]
+        elif case == "deep json":
+            trajectory_path.write_text("[" * 200_000 + "]" * 200_000)
+        elif case == "pose far":
+            trajectory["poses"][1]["x"] = 1e308
+        elif case == "height a list":
+            trajectory["poses"][1]["height"] = ["stand"]
+        else:
+            meta["camera"] = {"width": 60000, "height": 60000}
+        meta_path.write_text(json.dumps(meta).replace("Infinity", "1e999"))
+        if case != "deep json":
+            trajectory_path.write_text(json.dumps(trajectory))
+        heldout_path.write_text(json.dumps(heldout))
+
+    root = _edited_copy(replay_dataset, tmp_path / "ds", edit)
+    with pytest.raises(eal.InputError, match=message):
+        load_replay(root)
+
+
+def test_a_frame_whose_header_claims_a_huge_image_is_not_decoded(tmp_path, replay_dataset):
+    from eal.envs.replay import load_replay
+
+    dataset = load_replay(replay_dataset)
+    frame = dataset.heldout.frames[0]
+    fake = tmp_path / "huge.png"
+    data = bytearray(frame.read_bytes())
+    data[16:24] = (60000).to_bytes(4, "big") + (60000).to_bytes(4, "big")
+    fake.write_bytes(bytes(data))
+    with pytest.raises(eal.InputError, match="not a 64x64"):
+        dataset.read_frame(fake)
+
+
+@pytest.mark.parametrize(("line", "message"), [
+    ("[" * 200_000 + "]" * 200_000, "nested too deeply|not a house"),
+    (json.dumps({"rooms": 3, "objects": []}), "rooms is not a list"),
+    (json.dumps({"rooms": [], "objects": 5}), "objects is not a list"),
+    (json.dumps({"rooms": [], "objects": [{"id": "Mug|1", "children": 7}]}), "children"),
+])
+def test_bad_procthor_lines_are_input_errors(tmp_path, line, message):
+    from eal.envs.procthor import ProcthorSuite
+
+    path = tmp_path / "houses.jsonl"
+    path.write_text(json.dumps({"rooms": [], "objects": []}) + "\n" + line + "\n")
+    with pytest.raises(eal.InputError, match=message):
+        ProcthorSuite.open(path)
+
+
+def test_a_house_line_too_long_is_refused_without_reading_it_whole(tmp_path, monkeypatch):
+    import gzip
+
+    import eal.envs.thor as thor
+    from eal.envs.procthor import ProcthorSuite
+
+    monkeypatch.setattr(thor, "MAX_HOUSE_LINE", 1000)  # the real cap is 64 M characters
+    path = tmp_path / "houses.jsonl.gz"
+    with gzip.open(path, "wt") as fh:
+        fh.write(json.dumps({"rooms": [], "objects": []}) + "\n")
+        fh.write(" " * 5000 + "\n")
+    with pytest.raises(eal.InputError, match=r"line 1 .* longer than 1000"):
+        ProcthorSuite.open(path)

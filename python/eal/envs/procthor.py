@@ -36,6 +36,7 @@ from eal.envs.suite import EVAL_SEED, EvalSet, make_eval_set
 from eal.envs.thor import (
     ThorEnv,
     controller_class,
+    house_lines,
     load_houses,
     parse_house,
     pickupable_types,
@@ -152,20 +153,16 @@ def _read_scan(path: str) -> Scan:
     chosen: list[int] = []
     last: collections.deque[tuple[int, str]] = collections.deque(maxlen=ADAPTATION)
     n = 0
-    opener = gzip.open if path.endswith(".gz") else open
-    try:
-        with opener(path, "rt") as fh:
-            for n, line in enumerate(fh, 1):
-                if not line.strip():
-                    raise InputError(f"thor: line {n - 1} of {path!r} is empty")
-                if not eligible(parse_house(line, n - 1, path)):
-                    continue
-                chosen.append(n - 1)
-                if len(chosen) <= PRETRAINING:
-                    fingerprints[n - 1] = _line_hash(line)
-                last.append((n - 1, line))
-    except (OSError, EOFError, UnicodeDecodeError) as err:
-        raise InputError(f"thor: {path!r} is not a readable house file: {err}") from err
+    for index, line in house_lines(path):
+        n = index + 1
+        if not line.strip():
+            raise InputError(f"thor: line {index} of {path!r} is empty")
+        if not eligible(parse_house(line, index, path)):
+            continue
+        chosen.append(index)
+        if len(chosen) <= PRETRAINING:
+            fingerprints[index] = _line_hash(line)
+        last.append((index, line))
     fingerprints.update((k, _line_hash(line)) for k, line in last)
     return n, tuple(chosen), fingerprints, dict(last)
 

@@ -42,8 +42,8 @@ from eal.errors import EalError, InputError
 from eal.overlap import Camera
 
 __all__ = ["ThorEnv", "controller_class", "event_ground_truth",
-           "load_house", "load_houses", "parse_house", "pickupable_types", "reachable_grid",
-           "start_controller"]
+           "house_lines", "load_house", "load_houses", "parse_house", "pickupable_types",
+           "reachable_grid", "start_controller"]
 
 GRID = 0.25
 
@@ -74,14 +74,54 @@ def start_controller(Controller, **kwargs: Any):
             f"EAL_THOR_PLATFORM=CloudRendering (Vulkan). See docs/thor.md.") from err
 
 
+MAX_HOUSE_LINE = 64 << 20
+"""The longest house line read (ProcTHOR's are about 100 kB): a longer one is refused rather
+than read whole into memory."""
+
+
+def house_lines(path: str | Path):
+    """``(index, line)`` of a ``.jsonl.gz`` or ``.jsonl`` house file, streamed, each line at
+    most :data:`MAX_HOUSE_LINE` characters (else an :class:`eal.InputError` naming it)."""
+    opener = gzip.open if str(path).endswith(".gz") else open
+    try:
+        with opener(path, "rt") as fh:
+            index = 0
+            while True:
+                line = fh.readline(MAX_HOUSE_LINE + 1)
+                if not line:
+                    return
+                if len(line) > MAX_HOUSE_LINE:
+                    raise InputError(f"thor: line {index} of {str(path)!r} is longer than "
+                                     f"{MAX_HOUSE_LINE} characters (not a house)")
+                yield index, line
+                index += 1
+    except (OSError, EOFError, UnicodeDecodeError) as err:
+        raise InputError(f"thor: {str(path)!r} is not a readable house file: {err}") from err
+
+
 def parse_house(text: str, index: int, path: str | Path) -> dict[str, Any]:
-    """The house JSON on line ``index`` of ``path``, or an :class:`eal.InputError`."""
+    """The house JSON on line ``index`` of ``path``, its ``rooms``, ``objects`` and their
+    ``children`` checked to be lists, or an :class:`eal.InputError`."""
+    where = f"thor: line {index} of {str(path)!r}"
     try:
         house = json.loads(text)
     except json.JSONDecodeError as err:
-        raise InputError(f"thor: line {index} of {str(path)!r} is not JSON") from err
+        raise InputError(f"{where} is not JSON") from err
+    except RecursionError:
+        raise InputError(f"{where} is nested too deeply to be a house") from None
     if not isinstance(house, dict):
-        raise InputError(f"thor: line {index} of {str(path)!r} is not a house")
+        raise InputError(f"{where} is not a house")
+    for key in ("rooms", "objects"):
+        if not isinstance(house.get(key) or [], list):
+            raise InputError(f"{where}: {key} is not a list")
+    todo = list(house.get("objects") or [])
+    while todo:
+        obj = todo.pop()
+        if isinstance(obj, dict):
+            children = obj.get("children") or []
+            if not isinstance(children, list):
+                raise InputError(f"{where}: an object's children are not a list")
+            todo += children
     return house
 
 
@@ -95,16 +135,11 @@ def load_houses(path: str | Path, indices: Sequence[int]) -> dict[int, dict[str,
     if any(k < 0 for k in wanted):
         raise InputError(f"thor: house indices must be >= 0, got {min(wanted)}")
     found: dict[int, dict[str, Any]] = {}
-    opener = gzip.open if path.suffix == ".gz" else open
-    try:
-        with opener(path, "rt") as fh:
-            for k, line in enumerate(fh):
-                if k in wanted:
-                    found[k] = parse_house(line, k, path)
-                    if len(found) == len(wanted):
-                        break
-    except (OSError, EOFError, UnicodeDecodeError) as err:
-        raise InputError(f"thor: {str(path)!r} is not a readable house file: {err}") from err
+    for k, line in house_lines(path):
+        if k in wanted:
+            found[k] = parse_house(line, k, path)
+            if len(found) == len(wanted):
+                break
     if len(found) < len(wanted):
         raise InputError(f"thor: {str(path)!r} has fewer than {max(wanted) + 1} houses")
     return found

@@ -3,7 +3,6 @@ problem it finds, and the robot lattice that bins a recorded pose to a state."""
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -27,6 +26,12 @@ _HEIGHT_ACTIONS = {"sit": "sit", "stand": "stand", "crouch": "crouch"}
 CAMERA_HEIGHTS = {"sit": 0.45, "crouch": 0.65, "stand": 0.9}
 # A recorded step moves the robot by at most this many cells (3 Hz downsampling of a walk).
 MAX_STEP_CELLS = 4
+# Bounds a recording cannot plausibly pass: poses within 10 km of the origin, a lattice of at
+# most 10^7 floor cells, a camera of at most 16384 px a side (decoding a frame that large is
+# refused before it is tried).
+MAX_POSE_M = 10_000.0
+MAX_CELLS = 10_000_000
+MAX_CAMERA_PX = 16_384
 
 
 class ReplayDataError(InputError):
@@ -169,7 +174,14 @@ class ReplayDataset:
         """The uint8 ``(H, W, 3)`` RGB frame at ``path``, checked against the camera size."""
         import cv2
 
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        size = image_size(path)
+        if size != (self.camera.width, self.camera.height):
+            raise InputError(f"replay: frame {str(path)!r} is not a {self.camera.width}x"
+                             f"{self.camera.height} PNG or JPEG (its header says {size})")
+        try:
+            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        except cv2.error as err:
+            raise InputError(f"replay: cannot decode the frame {str(path)!r}: {err}") from err
         if bgr is None:
             raise InputError(f"replay: cannot read the frame {str(path)!r}")
         if bgr.shape[:2] != (self.camera.height, self.camera.width):
@@ -249,8 +261,10 @@ class _Checker:
         return full
 
     def json(self, path: Path, where: str) -> object | None:
+        from eal.store import read_json
+
         try:
-            return json.loads(path.read_text())
+            return read_json(path)
         except (OSError, ValueError) as err:
             self.fail(f"{where}: cannot read {path.name} ({err})")
             return None
@@ -271,7 +285,7 @@ class _Checker:
             if not isinstance(item, dict) or set(item) != {"class", "box"}:
                 self.fail(f"{where}[{k}]: expected {{'class': name, 'box': [x0, y0, x1, y1]}}")
                 continue
-            if item["class"] not in classes:
+            if not isinstance(item["class"], str) or item["class"] not in classes:
                 self.fail(f"{where}[{k}]: unknown class {item['class']!r}")
                 continue
             box = item["box"]
@@ -348,7 +362,11 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
                    for v in xyz):
             check.fail(f"{where}: x, y, yaw_deg must be finite numbers, got {xyz}")
             continue
-        if pose["height"] not in heights:
+        if max(abs(xyz[0]), abs(xyz[1])) > MAX_POSE_M:
+            check.fail(f"{where}: x, y must be within {MAX_POSE_M:g} m of the origin, got "
+                       f"{xyz[:2]}")
+            continue
+        if not isinstance(pose["height"], str) or pose["height"] not in heights:
             check.fail(f"{where}: height {pose['height']!r} is not one of {heights}")
             continue
         pose_rows.append([*map(float, xyz), float(heights.index(pose["height"]))])
@@ -408,12 +426,18 @@ def load_replay(root: str | Path) -> ReplayDataset:
         check.fail(f"dataset.json: class_names must be distinct strings, got {names!r}")
         names = []
     lat = meta.get("lattice", {})
+    if not isinstance(lat, dict):
+        check.fail(f"dataset.json: lattice must be a table, got {lat!r}")
+        lat = {}
     cell_m, yaw_deg = lat.get("cell_m", 0.15), lat.get("yaw_deg", 10.0)
     heights = lat.get("heights", ["sit", "crouch", "stand"])
-    if not isinstance(cell_m, int | float) or not cell_m > 0:
-        check.fail(f"dataset.json: lattice.cell_m must be > 0, got {cell_m!r}")
+    if isinstance(cell_m, bool) or not isinstance(cell_m, int | float) \
+            or not 0.01 <= cell_m <= 100:
+        check.fail(f"dataset.json: lattice.cell_m must be in [0.01, 100] metres, got "
+                   f"{cell_m!r}")
         cell_m = 0.15
-    if not isinstance(yaw_deg, int | float) or not 0 < yaw_deg <= 180 \
+    if isinstance(yaw_deg, bool) or not isinstance(yaw_deg, int | float) \
+            or not 0 < yaw_deg <= 180 \
             or abs(360 / yaw_deg - round(360 / yaw_deg)) > 1e-9:
         check.fail(f"dataset.json: lattice.yaw_deg must divide 360, got {yaw_deg!r}")
         yaw_deg = 10.0
@@ -425,7 +449,10 @@ def load_replay(root: str | Path) -> ReplayDataset:
     try:
         camera = Camera(int(cam["width"]), int(cam["height"]), float(cam.get("hfov_deg", 90.0)),
                         float(cam.get("vfov_deg", cam.get("hfov_deg", 90.0))))
-    except (KeyError, TypeError, ValueError, InputError) as err:
+        if not (16 <= camera.width <= MAX_CAMERA_PX and 16 <= camera.height <= MAX_CAMERA_PX):
+            raise ValueError(f"{camera.width}x{camera.height} px is outside 16 to "
+                             f"{MAX_CAMERA_PX} a side")
+    except (KeyError, TypeError, ValueError, AttributeError, InputError) as err:
         check.fail(f"dataset.json: camera needs width, height (and hfov_deg): {err}")
         camera = Camera()
     classes = {n: k for k, n in enumerate(names)}
@@ -447,6 +474,9 @@ def load_replay(root: str | Path) -> ReplayDataset:
     extent = poses[:, :2].max(axis=0) - np.asarray(origin)
     shape = (int(extent[1] // cell_m) + 1, int(extent[0] // cell_m) + 1,
              round(360 / yaw_deg), len(heights))
+    if shape[0] * shape[1] > MAX_CELLS:
+        raise ReplayDataError(root, [f"dataset.json: the poses span {shape[0]} x {shape[1]} "
+                                     f"cells of {cell_m} m, more than {MAX_CELLS}"])
     lattice = RobotLattice(float(cell_m), float(yaw_deg), tuple(heights), origin, shape)
     return ReplayDataset(root, list(names), lattice, camera, tuple(trajectories),
                          heldout, pretrain)
