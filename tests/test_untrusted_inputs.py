@@ -313,3 +313,55 @@ def test_a_house_line_too_long_is_refused_without_reading_it_whole(tmp_path, mon
         fh.write(" " * 5000 + "\n")
     with pytest.raises(eal.InputError, match=r"line 1 .* longer than 1000"):
         ProcthorSuite.open(path)
+
+
+def _set(run_dir, **settings):
+    path = run_dir / "config.json"
+    path.write_text(json.dumps({**json.loads(path.read_text()), **settings}))
+
+
+def test_runs_of_one_method_with_other_settings_are_not_pooled(tmp_path):
+    from eal.experiments.repeat import make_repeat_report
+
+    for seed in (0, 1):
+        _run(tmp_path / "paper", f"s{seed}", seed=seed)
+        d = _run(tmp_path / "recipe", f"s{seed}", seed=seed, final=0.7)
+        _set(d, detector={"model": "yolov5nu.yaml", "retrain_interpolation": 0.35})
+    with pytest.raises(eal.InputError, match="different settings"):
+        make_report([tmp_path / "paper", tmp_path / "recipe"], tmp_path / "rep",
+                    repetitions=50)
+    with pytest.raises(eal.InputError, match="different settings"):
+        make_repeat_report(tmp_path / "paper", tmp_path / "recipe", tmp_path / "rr",
+                           repetitions=50)
+    # Through a runs.csv the settings travel too.
+    table = make_report(tmp_path / "recipe", tmp_path / "rep2", repetitions=50).parent
+    with pytest.raises(eal.InputError, match="different settings"):
+        make_report([tmp_path / "paper", table / "runs.csv"], tmp_path / "rep3",
+                    repetitions=50)
+
+
+def test_runs_of_different_round_counts_are_refused_unless_aligned(tmp_path):
+    from eal.cli import main
+
+    for seed in (0, 1):
+        _run(tmp_path / "runs", f"s{seed}", seed=seed)
+        # Another method (its own settings may differ) with one round more.
+        longer = _run(tmp_path / "runs", f"long{seed}", score="entropy", seed=seed)
+        _set(longer, rounds=2)
+        metrics = json.loads((longer / "metrics.json").read_text())
+        metrics["rounds"].append({**metrics["rounds"][-1], "round": 2})
+        (longer / "metrics.json").write_text(json.dumps(metrics))
+    with pytest.raises(eal.InputError, match=r"different round counts.*align-rounds"):
+        make_report(tmp_path / "runs", tmp_path / "rep", repetitions=50)
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "rep2"),
+                 "--repetitions", "50", "--align-rounds"]) == 0
+    assert "**Rounds aligned:** the runs have 1, 2 rounds" in (
+        tmp_path / "rep2" / "report.md").read_text()
+
+
+def test_comparisons_missing_a_house_are_named(tmp_path):
+    for seed in (0, 1):
+        _run(tmp_path / "runs", f"r{seed}", score="random", house=1000, seed=seed)
+        _run(tmp_path / "runs", f"d{seed}", score="discrepancy", house=1001, seed=seed)
+    text = make_report(tmp_path / "runs", tmp_path / "rep", repetitions=50).read_text()
+    assert "**Houses not compared:**" in text and "[1000, 1001]" in text

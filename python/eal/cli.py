@@ -174,7 +174,8 @@ def _report(args: argparse.Namespace) -> int:
     from eal.experiments.report import make_report
 
     path = make_report([Path(d) for d in args.dir], Path(args.out) if args.out else None,
-                       repetitions=args.repetitions, seed=args.seed)
+                       repetitions=args.repetitions, seed=args.seed,
+                       align_rounds=args.align_rounds)
     print(path)
     return 0
 
@@ -298,6 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", type=_folder, default=None, help="default: the first DIR/report")
     r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
     r.add_argument("--seed", type=_seed, default=0)
+    r.add_argument("--align-rounds", action="store_true",
+                   help="runs of different round counts: cut every run to the shortest")
     r.set_defaults(handler=_report)
     e = sub.add_parser("repeat", help="the same runs executed twice (folders A and B): how far "
                                       "each configuration moves between executions against "

@@ -51,7 +51,14 @@ def pair_runs(runs_a: list[RunRecord], runs_b: list[RunRecord]
         return by_key
 
     a, b = index(runs_a, "A"), index(runs_b, "B")
-    return [(a[k], b[k]) for k in sorted(a.keys() & b.keys())]
+    pairs = [(a[k], b[k]) for k in sorted(a.keys() & b.keys())]
+    for ra, rb in pairs:
+        if ra.settings and rb.settings and ra.settings != rb.settings:
+            # Another adaptation or budget is not another execution of the same run.
+            raise InputError(f"repeat: {str(ra.path)!r} and {str(rb.path)!r} are the same "
+                             f"configuration with different settings (compare their "
+                             f"config.json): not two executions of one run")
+    return pairs
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ round. Outputs: PNG figures, CSV files and a Markdown report that embeds them.
 from __future__ import annotations
 
 import csv
+import json
 from collections import Counter, defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -75,6 +76,10 @@ class RunRecord:
     house: int
     seed: int
     rounds: list[dict]
+    settings: str = ""
+    """A hash of the run's settings other than its score, agent, house and seed
+    (:func:`settings_fingerprint`); empty when unknown (a table written before eal kept it).
+    Runs of one method must share it to be pooled."""
 
     @property
     def key(self) -> Key:
@@ -86,6 +91,20 @@ class RunRecord:
         NaN) counts as 0."""
         value = self.rounds[round_index][name]
         return 0.0 if value is None else float(np.nan_to_num(float(value)))
+
+
+def settings_fingerprint(config: dict) -> str:
+    """What a run's ``config.json`` says beyond its configuration key: every setting but the
+    score, agent, house and seed (and the run's records), hashed. Runs of one method that
+    differ here (another adaptation, budget or detector) are not repeats of each other."""
+    import hashlib
+
+    from eal.config import RUN_RECORD_KEYS, without_added_defaults
+
+    kept = {k: v for k, v in config.items()
+            if k not in (*RUN_RECORD_KEYS, "score", "agent", "house", "seed")}
+    blob = json.dumps(without_added_defaults(kept), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
 def find_runs(root: Path) -> list[RunRecord]:
@@ -125,7 +144,7 @@ def find_runs(root: Path) -> list[RunRecord]:
                     check_metric(name, row.get(name), f"{str(metrics_path)!r} round {k}")
             runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
                                   config["detector"]["model"], int(config["house"]),
-                                  int(config["seed"]), rounds))
+                                  int(config["seed"]), rounds, settings_fingerprint(config)))
         except (AttributeError, KeyError, TypeError, ValueError) as err:
             raise InputError(f"report: {str(metrics_path.parent)!r} is not an eal run "
                              f"(config.json or metrics.json lacks {err})") from err
@@ -145,7 +164,8 @@ def write_runs_table(runs: Sequence[RunRecord], path: Path) -> None:
     :data:`ROUND_METRICS` (empty where the run recorded none). Floats are written to full
     precision, so :func:`find_runs` reads back the same values."""
     rows = [{"run": str(r.path), "model": r.model, "method": r.method, "house": r.house,
-             "seed": r.seed, "round": k} | {m: metrics.get(m) for m in ROUND_METRICS}
+             "seed": r.seed, "settings": r.settings, "round": k}
+            | {m: metrics.get(m) for m in ROUND_METRICS}
             for r in runs for k, metrics in enumerate(r.rounds)]
     write_csv(Path(path), rows)
 
@@ -167,7 +187,7 @@ def _parse_runs_table(path: Path) -> list[RunRecord]:
         if reader.fieldnames is None or not needed <= set(reader.fieldnames):
             raise InputError(f"report: {str(path)!r} is not a {RUNS_TABLE} of eal report "
                              f"(its columns must include {sorted(needed)})")
-        by_run: dict[tuple[str, tuple], list[dict]] = defaultdict(list)
+        by_run: dict[tuple[str, tuple, str], list[dict]] = defaultdict(list)
         for line, row in enumerate(reader, start=2):
             try:
                 key = (csv_value(row["model"]), csv_value(row["method"]), int(row["house"]),
@@ -178,14 +198,14 @@ def _parse_runs_table(path: Path) -> list[RunRecord]:
                     for m in ROUND_METRICS}
             except (TypeError, ValueError) as err:
                 raise InputError(f"report: {str(path)!r} line {line}: {err}") from err
-            by_run[(csv_value(row["run"]), key)].append(metrics)
+            by_run[(csv_value(row["run"]), key, row.get("settings") or "")].append(metrics)
     runs = []
-    for (run, (model, method, house, seed)), rounds in by_run.items():
+    for (run, (model, method, house, seed), settings), rounds in by_run.items():
         rounds.sort(key=lambda m: m["round"])
         if [m["round"] for m in rounds] != list(range(len(rounds))):
             raise InputError(f"report: {str(path)!r}: run {run!r} does not list its rounds "
                              f"0, 1, 2, ... once each")
-        runs.append(RunRecord(Path(run), method, model, house, seed, rounds))
+        runs.append(RunRecord(Path(run), method, model, house, seed, rounds, settings))
     if not runs:
         raise InputError(f"report: {str(path)!r} lists no run")
     return runs
@@ -230,11 +250,29 @@ def _fmt(point: float, low: float, high: float) -> str:
     return f"{point:.3f} [{low:.3f}, {high:.3f}]"
 
 
+def check_same_settings(runs: Sequence[RunRecord], what: str = "report") -> None:
+    """Refuses runs of one (model, method) made with different settings
+    (:attr:`RunRecord.settings`): pooled, they would read as repeats of one method."""
+    seen: dict[tuple[str, str], RunRecord] = {}
+    for r in runs:
+        if not r.settings:
+            continue
+        first = seen.setdefault((r.model, r.method), r)
+        if first.settings != r.settings:
+            raise InputError(f"{what}: runs of {r.method} ({r.model}) were made with different "
+                             f"settings, e.g. {str(first.path)!r} and {str(r.path)!r} (compare "
+                             f"their config.json); report them apart")
+
+
 def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
-                repetitions: int = 50_000, seed: int = 0) -> Path:
+                repetitions: int = 50_000, seed: int = 0, align_rounds: bool = False) -> Path:
     """Writes the report of every finished run of ``root`` (a folder of runs or a
     ``runs.csv``, or several of them pooled: e.g. two executions of one sweep); returns
-    ``report.md``'s path. Default ``out``: the first source's folder + ``/report``."""
+    ``report.md``'s path. Default ``out``: the first source's folder + ``/report``.
+
+    Runs of one method must share their settings (:func:`check_same_settings`) and every run
+    the same number of rounds; ``align_rounds`` cuts them to the shortest instead (said in
+    the report)."""
     sources = [Path(root)] if isinstance(root, str | Path) else [Path(s) for s in root]
     if not sources:
         raise InputError("report: no folder of runs given")
@@ -242,6 +280,14 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     where = ", ".join(markdown_text(s) for s in sources)
     if not runs:
         raise InputError(f"report: no finished run under {where}")
+    check_same_settings(runs)
+    lengths = Counter(len(r.rounds) for r in runs)
+    if len(lengths) > 1 and not align_rounds:
+        example = {n: next(r for r in runs if len(r.rounds) == n) for n in lengths}
+        detail = ", ".join(f"{n - 1} rounds ({c} runs, e.g. {str(example[n].path)!r})"
+                           for n, c in sorted(lengths.items()))
+        raise InputError(f"report: the runs have different round counts: {detail}; report "
+                         f"them apart, or cut them to the shortest with --align-rounds")
     out = Path(out) if out is not None else source_folder(sources[0]) / "report"
     out.mkdir(parents=True, exist_ok=True)
     write_runs_table(runs, out / RUNS_TABLE)
@@ -285,7 +331,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         table_rows.append(row)
     write_csv(out / "table1.csv", table_rows)
 
-    poi_rows = []
+    poi_rows, not_compared = [], []
     keys = sorted(groups)
 
     def final_map50(r: RunRecord) -> float:
@@ -296,7 +342,12 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
             if a == b or a[0] != b[0]:
                 continue
             xa, xb = _strata(groups[a], final_map50), _strata(groups[b], final_map50)
-            if xa.shape[0] != xb.shape[0]:
+            houses_a, houses_b = ({r.house for r in groups[k]} for k in (a, b))
+            if houses_a != houses_b:
+                if a < b:
+                    not_compared.append(f"{method_name(a[1])} and {method_name(b[1])} "
+                                        f"({a[0]}): houses "
+                                        f"{sorted(houses_a ^ houses_b)} have runs of only one")
                 continue
             p, lo, hi = probability_of_improvement(xa, xb, seed=seed)
             poi_rows.append({"model": a[0], "x": a[1], "y": b[1], "p_x_beats_y": p,
@@ -330,6 +381,12 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
            "the intervals below are narrower than independent runs would give: read them as "
            "a bound.", ""]
           if max(repeats.values()) > 1 else []),
+        *([f"**Rounds aligned:** the runs have {', '.join(str(n - 1) for n in sorted(lengths))}"
+           f" rounds; every curve and comparison is cut to the shortest, {n_rounds - 1}.", ""]
+          if len(lengths) > 1 else []),
+        *([f"**Houses not compared:** {markdown_text('; '.join(not_compared))}. A probability "
+           "of improvement needs both methods on the same houses.", ""]
+          if not_compared else []),
         *([f"**Too few runs for intervals:** some method has {fewest} run(s) of a house; the "
            "bootstrap resamples seeds within each house, so its intervals have no width, and "
            "probabilities of improvement of 0 or 1 from so few runs overstate the power.", ""]
