@@ -365,3 +365,45 @@ def test_comparisons_missing_a_house_are_named(tmp_path):
         _run(tmp_path / "runs", f"d{seed}", score="discrepancy", house=1001, seed=seed)
     text = make_report(tmp_path / "runs", tmp_path / "rep", repetitions=50).read_text()
     assert "**Houses not compared:**" in text and "[1000, 1001]" in text
+
+
+def test_lattice_step_refuses_bools_and_overflows_as_input_errors():
+    lattice = eal.Lattice(np.ones((3, 3), bool), n_yaw=8, n_pitch=4)
+    start = lattice.index((1, 1, 0, 1))
+    assert lattice.step(start, 0) != start
+    for bad in (True, np.bool_(True), 2**70, "0", 1.5):
+        with pytest.raises(eal.InputError) as err:
+            lattice.step(start, bad)
+        assert err.value.argument == "action"
+    for bad in (True, 2**70):
+        with pytest.raises(eal.InputError) as err:
+            lattice.step(bad, 0)
+        assert err.value.argument == "state"
+
+
+def test_native_input_errors_name_their_argument():
+    with pytest.raises(eal.InputError) as err:
+        eal.discrepancy_batch(np.zeros((1, 4)), [0], [0, 1, 1], [[0, 1]], [[0, 0, 9, 9]],
+                              [[0, 0, 9, 9]], frame_size=(float("nan"), 1.0))
+    assert err.value.argument == "frame_size"
+    with pytest.raises(eal.InputError) as err:
+        eal.discrepancy_batch(np.zeros((1, 3)), [0], [0, 1], [], np.zeros((0, 4)),
+                              np.zeros((0, 4)))
+    assert err.value.argument == "boxes"
+    assert eal.InputError("plain").argument is None and str(eal.InputError("m", "x")) == "m"
+
+
+def test_kernels_read_a_private_copy_of_their_inputs():
+    """The arrays a kernel reads without the GIL are copies: a caller's array (here one
+    that numpy marks read-only, and a strided view) is read, never kept or written."""
+    reachable = np.ones((6, 6), bool)
+    lattice = eal.Lattice(reachable, n_yaw=8, n_pitch=4)
+    ucb = np.random.default_rng(0).random((6, 6, 8, 4))
+    frozen = ucb.copy()
+    frozen.setflags(write=False)
+    visited = np.zeros((12, 12), bool)[::2, ::2]  # a strided view
+    a = eal.plan(lattice, frozen, visited, start=(0, 0, 0, 1), candidates=5, seed=0)
+    b = eal.plan(lattice, ucb, np.zeros((6, 6), bool), start=(0, 0, 0, 1), candidates=5,
+                 seed=0)
+    assert a.destination == b.destination and a.actions == b.actions
+    np.testing.assert_array_equal(frozen, ucb)

@@ -15,7 +15,16 @@ class EalError(Exception):
 
 
 class InputError(EalError, ValueError):
-    """An argument, array, file or configuration value is invalid; the message names it."""
+    """An argument, array, file or configuration value is invalid; the message names it.
+
+    Attributes:
+        argument: the name of the bad argument when one is known (the native kernels always
+            give it, e.g. ``"regions_a"``), else None.
+    """
+
+    def __init__(self, message: str = "", argument: str | None = None) -> None:
+        super().__init__(message)
+        self.argument = argument
 
 
 class PlanningError(EalError):

@@ -1,6 +1,7 @@
-//! Argument conversion: numpy arrays of the right dtype are borrowed without a copy; other
-//! array-likes of a compatible kind are converted once; anything else is an `InputError`
-//! naming the argument.
+//! Argument conversion: every array argument is copied once into a private C-contiguous array
+//! of the dtype the kernel reads (kernels run without the GIL, and a borrowed array could be
+//! written by another Python thread mid-read); anything else is an `InputError` naming the
+//! argument.
 
 use numpy::{Element, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -42,8 +43,9 @@ impl Kind {
     }
 }
 
-/// A C-contiguous read-only view of `obj` as `T`, with `shape` checked when given
-/// (`None` entries accept any length).
+/// A C-contiguous read-only view of a private copy of `obj` as `T` (no other reference to it
+/// exists, so no Python thread can change it while a kernel reads it without the GIL), with
+/// `shape` checked when given (`None` entries accept any length).
 pub fn array<'py, T: Element>(
     obj: &Bound<'py, PyAny>,
     argument: &str,
@@ -71,7 +73,11 @@ pub fn array<'py, T: Element>(
             ),
         ));
     }
-    let arr = np.call_method1("ascontiguousarray", (arr, kind.dtype()))?;
+    let kwargs = pyo3::types::PyDict::new(py);
+    kwargs.set_item("dtype", kind.dtype())?;
+    kwargs.set_item("order", "C")?;
+    kwargs.set_item("copy", true)?;
+    let arr = np.getattr("array")?.call((arr,), Some(&kwargs))?;
     let view: PyReadonlyArrayDyn<'py, T> = arr.extract().map_err(|e| {
         input_error(
             py,
@@ -135,6 +141,19 @@ pub fn seed(py: Python<'_>, obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u
             .map(Some)
             .map_err(|_| refused(py, o, "seed", "None or an int in 0..2**64")),
     }
+}
+
+/// An integer argument (a Python or numpy int, not a bool); one outside int64 is an
+/// `InputError`, not an `OverflowError`.
+pub fn integer(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<i64> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(input_error(
+            py,
+            format!("{argument}: expected an int, got a bool"),
+        ));
+    }
+    obj.extract::<i64>()
+        .map_err(|_| refused(py, obj, argument, "an int in the int64 range"))
 }
 
 /// A non-negative integer argument.

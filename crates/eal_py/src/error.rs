@@ -32,15 +32,34 @@ fn raise(
     }
 }
 
-/// `eal.InputError` (an `eal.EalError` and a `ValueError`) with `message`.
+/// `eal.InputError(message, argument)`: the argument's name is the exception's `argument`.
+fn raise_input(py: Python<'_>, message: String, argument: Option<String>) -> PyErr {
+    match class(py, &INPUT_ERROR, "InputError") {
+        Ok(t) => PyErr::from_type(t, (message, argument)),
+        Err(e) => e,
+    }
+}
+
+/// `eal.InputError` (an `eal.EalError` and a `ValueError`) with `message`, which the binding
+/// writes as `"argument: what is wrong"`: the part before the first `": "` (when it is one
+/// word, such as `values[0]`) is the exception's `argument`.
 pub fn input_error(py: Python<'_>, message: impl Into<String>) -> PyErr {
-    raise(py, &INPUT_ERROR, "InputError", message.into())
+    let message = message.into();
+    let argument = message
+        .split_once(": ")
+        .map(|(head, _)| head)
+        .filter(|head| !head.is_empty() && !head.contains(' '))
+        .map(str::to_string);
+    raise_input(py, message, argument)
 }
 
 /// Maps a core error to its Python exception.
 pub fn to_py(py: Python<'_>, err: EalError) -> PyErr {
     match err {
-        EalError::InvalidInput { .. } => raise(py, &INPUT_ERROR, "InputError", err.to_string()),
+        EalError::InvalidInput { ref argument, .. } => {
+            let argument = Some(argument.clone()).filter(|a| !a.is_empty());
+            raise_input(py, err.to_string(), argument)
+        }
         EalError::Planning(_) => raise(py, &PLANNING_ERROR, "PlanningError", err.to_string()),
     }
 }

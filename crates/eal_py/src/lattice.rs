@@ -31,6 +31,14 @@ impl Lattice {
     fn state_arg(&self, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<usize> {
         let py = obj.py();
         let named = |e: eal_core::EalError| to_py(py, prefix(e, argument));
+        if obj.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(convert::refused(
+                py,
+                obj,
+                argument,
+                "a flat index or a 4-tuple (i, j, yaw, pitch)",
+            ));
+        }
         if let Ok(flat) = obj.extract::<i64>() {
             return self.inner.checked_flat(flat).map_err(named);
         }
@@ -135,8 +143,14 @@ impl Lattice {
             .collect())
     }
 
-    fn step(&self, py: Python<'_>, state: &Bound<'_, PyAny>, action: i64) -> PyResult<usize> {
+    fn step(
+        &self,
+        py: Python<'_>,
+        state: &Bound<'_, PyAny>,
+        action: &Bound<'_, PyAny>,
+    ) -> PyResult<usize> {
         let s = self.state_arg(state, "state")?;
+        let action = convert::integer(py, action, "action")?;
         let a = Action::from_id(action).map_err(|e| to_py(py, e))?;
         Ok(self.inner.step(s, a).unwrap_or(s))
     }
@@ -147,7 +161,7 @@ impl Lattice {
         start: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
         let s = self.state_arg(start, "start")?;
-        let (dist, _) = py.detach(|| self.inner.breadth_first(s));
+        let (dist, _) = run_detached(py, || Ok(self.inner.breadth_first(s)))?;
         Ok(PyArray1::from_vec(
             py,
             dist.into_iter().map(i64::from).collect(),
@@ -162,7 +176,7 @@ impl Lattice {
     ) -> PyResult<Vec<u32>> {
         let s = self.state_arg(start, "start")?;
         let g = self.state_arg(goal, "goal")?;
-        match py.detach(|| self.inner.shortest_path(s, g)) {
+        match run_detached(py, || Ok(self.inner.shortest_path(s, g)))? {
             Some(actions) => Ok(actions.into_iter().map(u32::from).collect()),
             None => Err(to_py(
                 py,
