@@ -407,3 +407,15 @@ def test_kernels_read_a_private_copy_of_their_inputs():
                  seed=0)
     assert a.destination == b.destination and a.actions == b.actions
     np.testing.assert_array_equal(frozen, ucb)
+
+
+@pytest.mark.parametrize("content", [b"not json", b"[1, 2]", b"\xff\xfe"])
+def test_a_damaged_started_config_refuses_the_resume_with_why(tmp_path, content):
+    from eal.config import load_config
+    from eal.run import STARTED_CONFIG, check_same_config
+
+    path = tmp_path / STARTED_CONFIG
+    path.parent.mkdir(parents=True)
+    path.write_bytes(content)
+    with pytest.raises(eal.InputError, match="started with"):
+        check_same_config(tmp_path, load_config("quick"))

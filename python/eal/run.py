@@ -20,7 +20,12 @@ def record_initial_detector(out: Path, detector) -> None:
     """Adds where the run's initial detector came from (``detector.provenance``: cache,
     shipped, pretrained, given or untrained, and why) to the run's ``config.json``."""
     path = Path(out) / "config.json"
-    saved = read_json(path) if path.exists() else {}
+    try:
+        saved = read_json(path) if path.exists() else {}
+    except (OSError, ValueError) as err:
+        raise InputError(f"run: {str(path)!r} is unreadable ({err})") from err
+    if not isinstance(saved, dict):
+        raise InputError(f"run: {str(path)!r} does not hold a configuration")
     saved["initial_detector"] = detector.provenance
     write_json(path, saved)
 
@@ -104,7 +109,15 @@ def check_same_config(out: Path, config: RunConfig) -> None:
     path = Path(out) / STARTED_CONFIG
     if not path.exists():
         return  # a run made before eal recorded it: nothing to compare with
-    started = _flatten(without_added_defaults(read_json(path)))
+    try:
+        recorded = read_json(path)
+    except (OSError, ValueError) as err:
+        raise InputError(f"resume: {str(path)!r}, the settings the run started with, is "
+                         f"unreadable ({err}); start a new run") from err
+    if not isinstance(recorded, dict):
+        raise InputError(f"resume: {str(path)!r} does not hold the settings the run started "
+                         f"with; start a new run")
+    started = _flatten(without_added_defaults(recorded))
     now = _flatten(config.identity())
     changed = sorted(k for k in started.keys() | now.keys() if started.get(k) != now.get(k))
     if changed:
