@@ -139,6 +139,15 @@ def _convert_weights(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from eal.export import export_run
+
+    result = export_run(args.run, round_index=args.round, fmt=args.format, out=args.out,
+                        check_frames=args.check_frames)
+    print(result.path)
+    return 0
+
+
 def _record(args: argparse.Namespace) -> int:
     import os
 
@@ -311,6 +320,15 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
     e.add_argument("--seed", type=_seed, default=0)
     e.set_defaults(handler=_repeat)
+    ex = sub.add_parser("export", help="a run's adapted detector as ONNX, TorchScript or "
+                                       "OpenVINO, checked against the PyTorch model")
+    ex.add_argument("run", help="the run folder")
+    ex.add_argument("--round", type=int, default=None, help="default: the last round")
+    ex.add_argument("--format", default="onnx", choices=["onnx", "torchscript", "openvino"])
+    ex.add_argument("--out", type=_folder, default=None, help="default: RUN/export")
+    ex.add_argument("--check-frames", type=int, default=20,
+                    help="held-out frames of the parity check (0: none)")
+    ex.set_defaults(handler=_export)
     cw = sub.add_parser("convert-weights", help="an ultralytics .pt you trust -> an eal "
                                                  ".safetensors (tensors only)")
     cw.add_argument("weights", help="the .pt file")

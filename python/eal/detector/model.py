@@ -352,7 +352,8 @@ class Detector:
         return int(min(256, max(1, free // 4 // per_frame)))
 
     def predict(self, frames: Sequence[np.ndarray], conf: float | None = None,
-                batch: int | None = None) -> list[Detections]:
+                batch: int | None = None, forward: Callable | None = None
+                ) -> list[Detections]:
         """Predictions of uint8 ``(H, W, 3)`` RGB frames, ``batch`` frames at a time (default:
         :meth:`predict_batch`, sized for the device on the first call); a bar shows progress
         when the frames take more than a few batches (the buffer's refresh after a retrain).
@@ -360,6 +361,10 @@ class Detector:
         Returns, per frame, :class:`Detections` with boxes in the frame's pixels and float32
         ``(N, C)`` class-probability vectors (the sigmoid class scores of the kept anchor,
         normalised to sum to one).
+
+        ``forward``, when given, replaces the network: it maps the float32 ``(B, 3, S, S)``
+        input batch (RGB in [0, 1]) to the head's raw ``(B, 4 + C, anchors)`` output, e.g. an
+        exported model's runtime (:mod:`eal.export`); the same NMS and scaling apply.
         """
         import cv2
         import torch
@@ -392,7 +397,7 @@ class Detector:
                 tensors.append(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1))
             x = torch.stack(tensors).to(device).float().div_(255.0)
             with torch.no_grad():
-                raw = net(x)
+                raw = net(x) if forward is None else torch.as_tensor(forward(x))
                 raw = raw[0] if isinstance(raw, list | tuple) else raw
                 kept, index = non_max_suppression(raw, conf, self.config.nms_iou, nc=nc,
                                                   max_det=300, return_idxs=True)
