@@ -7,7 +7,8 @@ cd "$(dirname "$0")/.."
 VENV="${EAL_VENV:-$HOME/.cache/eal/venv}"
 
 need_apt=()
-for pkg in libegl1 libgl1 libegl-mesa0 libgles2 libosmesa6 fonts-dejavu-core; do
+# python3-venv: Debian and Ubuntu ship python3 without venv's pip bootstrap.
+for pkg in libegl1 libgl1 libegl-mesa0 libgles2 libosmesa6 fonts-dejavu-core python3-venv; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ ${#need_apt[@]} -gt 0 ]; then
