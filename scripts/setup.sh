@@ -7,10 +7,13 @@ cd "$(dirname "$0")/.."
 VENV="${EAL_VENV:-$HOME/.cache/eal/venv}"
 
 need_apt=()
-# python3-venv: Debian and Ubuntu ship python3 without venv's pip bootstrap.
-for pkg in libegl1 libgl1 libegl-mesa0 libgles2 libosmesa6 fonts-dejavu-core python3-venv; do
+for pkg in libegl1 libgl1 libegl-mesa0 libgles2 libosmesa6 fonts-dejavu-core; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
+# Debian's and Ubuntu's python3 comes without venv's pip bootstrap (ensurepip): python3-venv.
+if [ ! -x "$VENV/bin/python" ] && ! python3 -c "import ensurepip" >/dev/null 2>&1; then
+  need_apt+=(python3-venv)
+fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]}"
   if [ "$(id -u)" = 0 ]; then SUDO=""; else SUDO="sudo"; fi
