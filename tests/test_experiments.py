@@ -7,6 +7,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import eal
 from eal.experiments import (
@@ -15,6 +17,17 @@ from eal.experiments import (
     stratified_bootstrap_ci,
 )
 from eal.experiments.report import find_runs, make_report
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=40))
+def test_iqm_is_scipys_trimmed_mean(values):
+    from scipy.stats import trim_mean
+
+    from eal.experiments.aggregate import interquartile_mean
+
+    np.testing.assert_allclose(interquartile_mean(np.array(values)),
+                               trim_mean(np.array(values), 0.25), rtol=1e-9, atol=1e-6)
 
 
 def test_iqm_by_hand():

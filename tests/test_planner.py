@@ -182,9 +182,17 @@ def test_bad_plan_input_raises_input_error(override, message):
 
 
 def test_nan_on_a_wall_is_ignored():
-    ucb = np.zeros((3, 3, 8, 2))
-    ucb[1, 1] = np.nan
-    eal.plan(_lattice(), ucb, np.zeros((3, 3), bool), (0, 0, 0, 0))
+    """The wall cell (1, 1) is never a destination, so NaN there changes nothing: the plan is
+    the one with any other value there, and its acquisition is finite."""
+    ucb = np.random.default_rng(3).random((3, 3, 8, 2))
+    with_nan = ucb.copy()
+    with_nan[1, 1] = np.nan
+    args = (_lattice(), np.zeros((3, 3), bool), (0, 0, 0, 0))
+    a = eal.plan(args[0], with_nan, *args[1:], seed=0)
+    b = eal.plan(args[0], ucb, *args[1:], seed=0)
+    assert a.destination == b.destination and a.actions == b.actions
+    assert np.isfinite(a.alpha).all()
+    np.testing.assert_array_equal(a.alpha, b.alpha)
 
 
 def test_no_reachable_candidate_is_a_planning_error():
