@@ -30,11 +30,11 @@ proptest! {
         prop_assume!(!reachable.is_empty());
         let start = reachable[start_pick % reachable.len()];
         let (dist, _) = lattice.breadth_first(start);
-        for goal in 0..lattice.n_states() {
+        for (goal, &distance) in dist.iter().enumerate() {
             match lattice.shortest_path(start, goal) {
-                None => prop_assert!(dist[goal] < 0),
+                None => prop_assert!(distance < 0),
                 Some(actions) => {
-                    prop_assert_eq!(actions.len() as i32, dist[goal]);
+                    prop_assert_eq!(actions.len() as i32, distance);
                     let mut at = start;
                     for id in actions {
                         let action = Action::from_id(id as i64).unwrap();
