@@ -419,3 +419,27 @@ def test_a_damaged_started_config_refuses_the_resume_with_why(tmp_path, content)
     path.write_bytes(content)
     with pytest.raises(eal.InputError, match="started with"):
         check_same_config(tmp_path, load_config("quick"))
+
+
+def test_set_reads_any_setting_and_names_unknown_keys(capsys):
+    from eal.config import apply_settings, load_config, settings_from_assignments
+
+    table = settings_from_assignments(["rounds=5", "detector.retrain_interpolation=0.35",
+                                       "retrain_epochs=7", "detector.model=yolov5su.yaml",
+                                       "review=false", "score=random"])
+    assert table == {"rounds": 5, "score": "random", "review": False,
+                     "detector": {"retrain_interpolation": 0.35, "retrain_epochs": 7,
+                                  "model": "yolov5su.yaml"}}
+    config = apply_settings(load_config("quick"), table, "--set")
+    assert config.rounds == 5 and config.detector.retrain_interpolation == 0.35
+    with pytest.raises(eal.InputError, match=r"unknown key\(s\) \['roundz'\].*known"):
+        apply_settings(load_config("quick"), settings_from_assignments(["roundz=5"]), "--set")
+    with pytest.raises(eal.InputError, match="KEY=VALUE"):
+        settings_from_assignments(["rounds"])
+    with pytest.raises(eal.InputError, match="must be int"):
+        apply_settings(load_config("quick"), settings_from_assignments(["rounds=abc"]),
+                       "--set")
+    from eal.cli import main
+
+    assert main(["run", "--set", "roundz=1", "--out", "never"]) == 2
+    assert "roundz" in capsys.readouterr().err

@@ -45,7 +45,13 @@ def _start(args: argparse.Namespace) -> int:
                  "data": args.data, "oracle": args.oracle, "owl_weights": args.owl_weights,
                  "review": True if args.review else None}
     preset = args.preset or (get_backend(args.env).default_preset if args.env else "quick")
-    config = load_config(preset, args.config, overrides)
+    config = load_config(preset, args.config)
+    if args.set:
+        from eal.config import apply_settings, settings_from_assignments
+
+        config = apply_settings(config, settings_from_assignments(args.set), "--set")
+    config = apply_settings(config, {k: v for k, v in overrides.items() if v is not None},
+                            "the command line")
     if args.model is not None:
         from dataclasses import replace
 
@@ -258,6 +264,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=_folder, default=None, help="the run directory")
     p.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (its config.json)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any setting, e.g. --set rounds=5 --set detector.retrain_interpolation"
+                        "=0.35 (after --config, before the flags above)")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh in a run directory that already holds files")
     p.set_defaults(handler=_run)

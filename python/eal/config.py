@@ -8,6 +8,11 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+try:
+    import tomllib  # Python >= 3.11
+except ImportError:  # pragma: no cover - Python 3.10: the same parser as a package
+    import tomli as tomllib
+
 from eal.agents import AGENTS
 from eal.backends import backend_names
 from eal.detector import DetectorConfig
@@ -247,11 +252,6 @@ def read_settings(path: str | Path) -> dict[str, Any]:
     try:
         text = path.read_text()
         if path.suffix == ".toml":
-            try:
-                import tomllib  # Python >= 3.11
-            except ImportError:  # Python 3.10: the same parser as a package
-                import tomli as tomllib
-
             data = tomllib.loads(text)
         else:
             data = json.loads(text)
@@ -262,6 +262,34 @@ def read_settings(path: str | Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise InputError(f"config: {str(path)!r} must hold a table of settings")
     return data
+
+
+def settings_from_assignments(assignments: list[str]) -> dict[str, Any]:
+    """A table of settings from ``KEY=VALUE`` strings (``eal run --set``, ultralytics'
+    convention): ``detector.KEY`` (or a bare key that only the detector has) sets the
+    detector's; values read as TOML literals (``3``, ``0.35``, ``true``, ``"text"``) and
+    anything else as text (``detector.model=yolov5su.yaml``). Unknown keys are refused when
+    the table is applied (:func:`apply_settings`), naming the known ones."""
+    detector_keys = {f.name for f in fields(DetectorConfig)}
+    run_keys = {f.name for f in fields(RunConfig)}
+    table: dict[str, Any] = {}
+    for item in assignments:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise InputError(f"config: --set takes KEY=VALUE, got {item!r}")
+        try:
+            value = tomllib.loads(f"value = {text}")["value"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        parts = key.split(".")
+        if len(parts) == 1 and key not in run_keys and key in detector_keys:
+            parts = ["detector", key]
+        if len(parts) > 2 or (len(parts) == 2 and parts[0] != "detector"):
+            raise InputError(f"config: --set {key!r}: only detector.KEY has a section")
+        target = table.setdefault("detector", {}) if len(parts) == 2 else table
+        target[parts[-1]] = value
+    return table
 
 
 def apply_settings(config: RunConfig, settings: dict[str, Any], where: str) -> RunConfig:
