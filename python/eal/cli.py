@@ -29,7 +29,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _start(args: argparse.Namespace) -> int:
     from eal.backends import get_backend
-    from eal.config import load_config
+    from eal.config import apply_settings, load_config, settings_from_assignments
     from eal.run import run
 
     if args.houses is not None:
@@ -47,8 +47,6 @@ def _start(args: argparse.Namespace) -> int:
     preset = args.preset or (get_backend(args.env).default_preset if args.env else "quick")
     config = load_config(preset, args.config)
     if args.set:
-        from eal.config import apply_settings, settings_from_assignments
-
         config = apply_settings(config, settings_from_assignments(args.set), "--set")
     config = apply_settings(config, {k: v for k, v in overrides.items() if v is not None},
                             "the command line")
