@@ -90,3 +90,19 @@ def test_export_refuses_what_it_cannot_export(tmp_path, capsys):
     with pytest.raises(SystemExit) as stop:
         main(["export", str(tmp_path), "--format", "pickle"])
     assert stop.value.code == 2
+
+
+@pytest.mark.slow
+def test_a_whole_run_from_python(tmp_path):
+    pytest.importorskip("mujoco")
+    result = eal.run_experiment("quick", tmp_path / "run", progress=lambda line: None,
+                                settings={"rounds": 1, "steps": 4, "annotations": 2,
+                                          "eval_frames": 4, "forest_trees": 3,
+                                          "detector": {"image_size": 64, "pretrain_epochs": 0,
+                                                       "retrain_epochs": 1, "batch": 4}})
+    assert result.out == tmp_path / "run" and len(result.map50) == 2
+    assert result.config.rounds == 1 and result.metrics[1]["annotated_frames"] == 2
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["rounds"][1]["map50"] \
+        == pytest.approx(result.map50[1], nan_ok=True)
+    with pytest.raises(eal.InputError, match="unknown key"):
+        eal.run_experiment("quick", tmp_path / "x", settings={"roundz": 1})

@@ -38,14 +38,19 @@ __all__ = [
     "kmedoids",
     "plan",
     "pretrain",
+    "run_experiment",
 ]
 
 
 def __getattr__(name: str):
-    # eal.pretrain needs torch and ultralytics: imported on first use, so `import eal` stays
-    # light.
+    # eal.pretrain and eal.run_experiment need torch and ultralytics: imported on first use,
+    # so `import eal` stays light.
     if name == "pretrain":
         from eal.pretraining import pretrain
 
         return pretrain
+    if name == "run_experiment":
+        from eal.run import run_experiment
+
+        return run_experiment
     raise AttributeError(f"module 'eal' has no attribute {name!r}")

@@ -6,14 +6,16 @@ from __future__ import annotations
 import shutil
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from eal.backends import get_backend
-from eal.config import RunConfig, without_added_defaults
+from eal.config import RunConfig, apply_settings, load_config, without_added_defaults
 from eal.errors import InputError
 from eal.store import RunFolder, read_json, write_json
 
-__all__ = ["check_same_config", "record_initial_detector", "resume", "run", "run_rounds"]
+__all__ = ["RunResult", "check_same_config", "record_initial_detector", "resume", "run",
+           "run_experiment", "run_rounds"]
 
 
 def record_initial_detector(out: Path, detector) -> None:
@@ -88,6 +90,53 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
             write_json(out / "config.json", {"suite": backend.suite, **config.to_dict()})
             write_json(out / STARTED_CONFIG, config.to_dict())
         return _run_locked(config, out, progress, resume)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """What :func:`run_experiment` made: the run folder, the configuration it ran and its
+    per-round metrics (``metrics[k]`` is round ``k``'s row of ``metrics.json``: ``map50``,
+    per-class ``ap50``, annotations, wall times, ...)."""
+
+    out: Path
+    config: RunConfig
+    metrics: list[dict]
+
+    @property
+    def map50(self) -> list[float]:
+        """mAP50 per round, round 0 (the initial detector) first."""
+        return [float(m["map50"]) for m in self.metrics]
+
+
+def run_experiment(config: RunConfig | str = "quick", out: str | Path | None = None, *,
+                   settings: dict | None = None, resume: bool = False,
+                   overwrite: bool = False,
+                   progress: Callable[[str], None] = print) -> RunResult:
+    """One whole run of Algorithm 1 from Python, what ``eal run`` does.
+
+    Args:
+        config: a :class:`eal.config.RunConfig`, or a preset's name.
+        out: the run folder (default ``runs/<preset or "run">-<score>-<where>-s<seed>``).
+        settings: settings applied on top, as a config file's table (``{"rounds": 5,
+            "detector": {"retrain_interpolation": 0.35}}``).
+        resume, overwrite, progress: as :func:`run`.
+
+    Returns:
+        :class:`RunResult`.
+
+    Example:
+        >>> result = eal.run_experiment("quick", "runs/quick")  # doctest: +SKIP
+        >>> result.map50  # doctest: +SKIP
+    """
+    name = config if isinstance(config, str) else "run"
+    config = load_config(config) if isinstance(config, str) else config
+    if settings:
+        config = apply_settings(config, settings, "settings")
+    if out is None:
+        where = get_backend(config.env).run_name(config)
+        out = Path("runs") / f"{name}-{config.score}-{where}-s{config.seed}"
+    metrics = run(config, Path(out), progress=progress, resume=resume, overwrite=overwrite)
+    return RunResult(Path(out), config, metrics)
 
 
 STARTED_CONFIG = "state/started_config.json"

@@ -1,0 +1,52 @@
+"""The documentation site builds in strict mode (a broken link, a missing page or a stale API
+reference fails it) and its API reference covers the public package and the native stubs."""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    pytest.importorskip("mkdocs")
+    pytest.importorskip("mkdocstrings")
+    out = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir",
+                           str(out)], cwd=ROOT, capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return out
+
+
+def _anchors(page: Path) -> set[str]:
+    return set(re.findall(r'id="([^"]+)"', page.read_text()))
+
+
+def test_the_reference_covers_every_public_name(site):
+    import eal
+
+    anchors = _anchors(site / "reference" / "eal" / "index.html")
+    missing = [name for name in eal.__all__ if name != "__version__"
+               and f"eal.{name}" not in anchors
+               and not any(a.endswith(f".{name}") for a in anchors)]
+    assert not missing, missing
+
+
+def test_the_reference_covers_the_native_stubs(site):
+    stub = ast.parse((ROOT / "python" / "eal" / "_eal.pyi").read_text())
+    public = [node.name for node in stub.body
+              if isinstance(node, ast.FunctionDef | ast.ClassDef)
+              and not node.name.startswith("_")]
+    anchors = _anchors(site / "reference" / "native" / "index.html")
+    missing = [name for name in public if f"eal._eal.{name}" not in anchors]
+    assert public and not missing, missing
