@@ -1,0 +1,94 @@
+"""The adaptation's targets on a sweep's finished runs: per score (or agent), the IQM of mAP50
+at round 0, round 1 and the last round; the AP50 the held-out classes that no annotation
+shows lose by the last round; the rank correlation of the number of such classes with a
+run's gain; and P(Oracle > Random) with its interval.
+
+    python benches/adaptation_targets.py RUNS_DIR [--out FILE.json]
+
+RUNS_DIR is a folder of run folders (``eal sweep --out``): the classes a run's annotations
+show are read from its ``annotations/labels``; everything else from ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+
+def _shown_classes(run_dir: Path) -> set[int]:
+    shown: set[int] = set()
+    for label in (run_dir / "annotations" / "labels").glob("*.txt"):
+        shown |= {int(line.split()[0]) for line in label.read_text().splitlines()
+                  if line.strip()}
+    return shown
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+
+    from scipy.stats import spearmanr
+
+    from eal.evaluation import annotated_split
+    from eal.experiments.aggregate import interquartile_mean, probability_of_improvement
+    from eal.experiments.report import find_runs, method_name
+
+    runs = find_runs(args.runs)
+    if not runs:
+        raise SystemExit(f"targets: no finished run under {args.runs}")
+    by_method = defaultdict(list)
+    missed_counts, gains, losses = [], [], []
+    for r in runs:
+        by_method[r.method].append(r)
+        ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
+        ap_last = np.array([np.nan if v is None else v for v in r.rounds[-1]["ap50"]],
+                           np.float64)
+        _, missed = annotated_split(ap0, _shown_classes(r.path))
+        missed_counts.append(len(missed))
+        gains.append(r.metric(-1, "map50") - r.metric(0, "map50"))
+        if missed:
+            losses.append(float(np.mean(np.nan_to_num(ap_last[missed])
+                                        - np.nan_to_num(ap0[missed]))))
+    rows = []
+    for method, members in sorted(by_method.items()):
+        def iqm(k, members=members):
+            return float(interquartile_mean(np.array([m.metric(k, "map50") for m in members])))
+
+        rows.append({"method": method_name(method), "runs": len(members), "round0": iqm(0),
+                     "round1": iqm(1), "final": iqm(-1), "gain": iqm(-1) - iqm(0),
+                     "dip_at_round1": iqm(1) < iqm(0)})
+    result = {"runs": len(runs), "methods": rows,
+              "missed_class_loss": {"runs_with_missed": len(losses),
+                                    "mean": float(np.mean(losses)) if losses else None},
+              "missed_classes_vs_gain_spearman": (
+                  float(spearmanr(missed_counts, gains).statistic)
+                  if len(set(missed_counts)) > 1 else None)}
+    oracle = [r for r in runs if r.method.startswith("oracle /")]
+    random = [r for r in runs if r.method.startswith("random /")]
+    if oracle and random:
+        def strata(members):
+            by_house = defaultdict(list)
+            for m in sorted(members, key=lambda m: (m.house, m.seed)):
+                by_house[m.house].append(m.metric(-1, "map50"))
+            n = min(len(v) for v in by_house.values())
+            return np.array([v[:n] for _, v in sorted(by_house.items())])
+
+        p, lo, hi = probability_of_improvement(strata(oracle), strata(random), seed=0)
+        result["p_oracle_beats_random"] = {"p": p, "low": lo, "high": hi}
+    for row in rows:
+        print(f"{row['method']:>40}: {row['runs']} runs, IQM {row['round0']:.3f} -> "
+              f"{row['round1']:.3f} -> {row['final']:.3f} (gain {row['gain']:+.3f})"
+              f"{' DIP' if row['dip_at_round1'] else ''}")
+    print(json.dumps({k: v for k, v in result.items() if k != "methods"}, indent=1))
+    if args.out:
+        args.out.write_text(json.dumps(result, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
