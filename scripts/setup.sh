@@ -37,7 +37,7 @@ fi
 # `report`, the Gymnasium environment, the OWLv2 oracle, Ray and the test tools need),
 # pinned by constraints.txt to the versions CI passed with; pip skips what is installed.
 "$VENV/bin/python" -c "import tomllib" 2>/dev/null || "$VENV/bin/python" -m pip install -q "tomli>=1.1"
-listed="$("$VENV/bin/python" scripts/requirements.py all dev docs)"
+listed="$("$VENV/bin/python" scripts/requirements.py all dev)"
 mapfile -t requirements <<< "$listed"
 "$VENV/bin/python" -m pip install -q --upgrade-strategy only-if-needed -c constraints.txt \
   "${requirements[@]}"

@@ -289,8 +289,10 @@ def test_resume_falls_back_when_round_weights_are_crafted(crafted, tmp_path):
         path.write_bytes(files["detection-model"].read_bytes())
         state = run / "state" / f"round_{r:02d}.json"
         state.parent.mkdir(parents=True, exist_ok=True)
-        state.write_text(json.dumps({"round": r, "buffer_states": [], "annotated": [],
-                                     "rng": {}, "class_ap": [], "metrics": []}))
+        state.write_text(json.dumps({  # intact but for its weights
+            "round": r, "buffer_states": [], "annotated": [],
+            "rng": np.random.default_rng(0).bit_generator.state, "class_ap": [0.0],
+            "metrics": [{"round": k} for k in range(r + 1)]}))
     assert Loop()._restore() is None
     assert not marker.exists()
     assert sum("not usable" in line for line in said) == 2
@@ -315,3 +317,19 @@ def test_a_retrain_writes_retrained_and_adapted_weights(tmp_path, monkeypatch):
     for k in moved:
         want = 0.75 * initial[k].float() + 0.25 * retrained[k].float()
         torch.testing.assert_close(mixed[k].float(), want, rtol=1e-5, atol=1e-6)
+
+
+def test_eal_export_reads_no_pickle(crafted, tmp_path):
+    """A run folder whose round weights were replaced by a crafted pickle: eal export
+    refuses it without running it."""
+    from eal.export import export_run
+
+    files, marker = crafted
+    run = tmp_path / "run"
+    (run / "weights").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"rounds": 1}))
+    (run / "weights" / "round_01.safetensors").write_bytes(
+        files["detection-model"].read_bytes())
+    with pytest.raises(eal.InputError, match="not a readable safetensors"):
+        export_run(run, check_frames=0, progress=lambda line: None)
+    assert not marker.exists()

@@ -73,26 +73,23 @@ def _folder(text: str) -> str:
     return text
 
 
-def _seed(text: str) -> int:
-    """A seed: an integer in [0, 2**63)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value < 2**63:
-        raise argparse.ArgumentTypeError(f"a seed must be in [0, 2**63), got {value}")
-    return value
+def _bounded_int(low: int, high: int, what: str):
+    """An argparse type: an integer in ``[low, high]`` (``what`` names it in the error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{what} must be in [{low}, {high}], got {value}")
+        return value
+
+    return parse
 
 
-def _workers(text: str) -> int:
-    """A number of local worker processes: 1 to 1024."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 1 <= value <= 1024:
-        raise argparse.ArgumentTypeError(f"workers must be in [1, 1024], got {value}")
-    return value
+_seed = _bounded_int(0, 2**63 - 1, "a seed")
+_workers = _bounded_int(1, 1024, "workers")
+
 
 PRETRAIN_OPTIONS = {
     # option: (DetectorConfig field, type, help)

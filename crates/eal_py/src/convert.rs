@@ -158,14 +158,8 @@ pub fn integer(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResu
 
 /// A non-negative integer argument.
 pub fn count(py: Python<'_>, obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<usize> {
-    if obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(input_error(
-            py,
-            format!("{argument}: expected an int, got a bool"),
-        ));
-    }
-    obj.extract::<usize>()
-        .map_err(|_| refused(py, obj, argument, "a non-negative int"))
+    let value = integer(py, obj, argument)?;
+    usize::try_from(value).map_err(|_| refused(py, obj, argument, "a non-negative int"))
 }
 
 /// A bool argument: Python's `bool` or numpy's `bool_`, nothing else (`"no"`, 0 and 1 are
