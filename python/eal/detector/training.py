@@ -25,7 +25,7 @@ from typing import Any
 from eal.detector.weights import FORMAT, build_network, network_state, write_weights
 from eal.errors import EalError, InputError
 
-__all__ = ["LAST", "RESUME", "train"]
+__all__ = ["LAST", "RESUME", "read_resume", "train"]
 
 LAST = "last.safetensors"
 RESUME = "resume.safetensors"
@@ -174,7 +174,8 @@ def _trainer_class():
 
 def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping | None,
           data_yaml: Path, project: Path, tag: str, args: dict[str, Any],
-          callbacks: Mapping[str, Sequence[Callable]] = {}, resume: bool = False) -> Path:
+          callbacks: Mapping[str, Sequence[Callable]] | None = None,
+          resume: bool = False) -> Path:
     """Trains a network of ``architecture`` from ``start`` (a state dict; None: torch's
     random initialisation) on a YOLO dataset, into ``project/tag``.
 
@@ -192,7 +193,7 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
     folder = Path(project) / tag
     resume_state = read_resume(folder, architecture, class_names) if resume else None
     hooks = ul_callbacks.get_default_callbacks()
-    for event, fns in callbacks.items():
+    for event, fns in (callbacks or {}).items():
         hooks[event].extend(fns)
     overrides = {"model": str(architecture.get("yaml_file") or "model.yaml"), "task": "detect",
                  "data": str(data_yaml), "mode": "train", "project": str(project), "name": tag,
