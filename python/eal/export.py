@@ -21,6 +21,7 @@ import numpy as np
 
 from eal.detections import Detections
 from eal.errors import EalError, InputError
+from eal.evaluation import iou_matrix
 
 __all__ = ["FORMATS", "ExportResult", "box_parity", "export_run"]
 
@@ -47,18 +48,6 @@ class ExportResult:
         return self.matched == self.boxes
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of float ``(N, 4)`` against ``(M, 4)`` xyxy boxes: ``(N, M)``."""
-    x0 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y0 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x1 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y1 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-12)
-
-
 def box_parity(reference: Sequence[Detections], exported: Sequence[Detections],
                min_iou: float = 0.99) -> tuple[int, int, float]:
     """How many of ``reference``'s boxes (per frame) have a box of the same class in
@@ -70,7 +59,7 @@ def box_parity(reference: Sequence[Detections], exported: Sequence[Detections],
         boxes += len(ref)
         if not len(ref) or not len(out):
             continue
-        iou = _iou(np.asarray(ref.boxes, np.float64), np.asarray(out.boxes, np.float64))
+        iou = iou_matrix(ref.boxes, out.boxes)
         iou[np.asarray(ref.classes)[:, None] != np.asarray(out.classes)[None, :]] = 0.0
         used: set[int] = set()
         for i in np.argsort(-iou.max(axis=1)):
