@@ -8,11 +8,13 @@ theme:
   features: [navigation.sections, content.code.copy]
 not_in_nav: |
   /results-cpu/**
+  /bags/**
 nav:
   - Home: index.md
   - Guides:
       - AI2-THOR: thor.md
       - Replay datasets: replay-format.md
+      - "From your robot's bag": robot-bags.md
   - Results: results-cpu.md
   - Benchmarks: benchmarks.md
   - Design: design.md
@@ -21,6 +23,7 @@ nav:
       - Native kernels: reference/native.md
       - Detector: reference/detector.md
       - Experiments: reference/experiments.md
+      - Robot data: reference/robot.md
 plugins:
   - search
   - mkdocstrings:

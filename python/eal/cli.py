@@ -353,6 +353,9 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--round", type=int, default=1, help="the round whose candidates to study")
     d.add_argument("--confidences", type=float, nargs="+", default=[0.05, 0.1, 0.2, 0.3, 0.4])
     d.set_defaults(handler=_diagnose)
+    from eal.robot_cli import add_robot_commands
+
+    add_robot_commands(sub, _folder, _seed)
     args = parser.parse_args(argv)
     try:
         return args.handler(args)

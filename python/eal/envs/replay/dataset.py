@@ -20,7 +20,9 @@ __all__ = ["CAMERA_HEIGHTS", "REPLAY_FORMAT", "ROBOT_ACTIONS", "LabelledFrames",
 
 REPLAY_FORMAT = "eal-replay/1"
 ROBOT_ACTIONS = ("forward", "backward", "left", "right", "rotate_cw", "rotate_ccw", "sit",
-                 "stand", "crouch")
+                 "stand", "crouch", "unknown")
+# "unknown": a recorded move that no single lattice action explains (a bag import's standing
+# still, or a step that both turns and translates); it is not checked against the poses.
 _HEIGHT_ACTIONS = {"sit": "sit", "stand": "stand", "crouch": "crouch"}
 # The recorder's camera height per body height, metres (Spot's body cameras sit about here).
 CAMERA_HEIGHTS = {"sit": 0.45, "crouch": 0.65, "stand": 0.9}
@@ -344,6 +346,9 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
     lengths = {"frames": len(frames), "poses": len(poses), "actions": len(actions)}
     if labels is not None:
         lengths["labels"] = len(labels) if isinstance(labels, list) else -1
+    depth = data.get("depth")
+    if depth is not None:
+        lengths["depth"] = len(depth) if isinstance(depth, list) else -1
     if len(set(lengths.values())) != 1:
         check.fail(f"{rel}: mismatched lengths {lengths}")
         return None
@@ -394,6 +399,10 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
             elif a in ("forward", "backward", "left", "right") and turns[k - 1] > 2 * yaw_step:
                 check.fail(f"{rel}: action {k} is {a!r} but the heading turned "
                            f"{turns[k - 1]:.0f} degrees (a bad pose?)")
+    if isinstance(depth, list):  # optional 16-bit depth images (kept for the user, not read)
+        for k, d in enumerate(depth):
+            if d is not None:
+                check.path(d, f"{rel}: depth {k}")
     gts: list[GroundTruth | None] = [None] * len(frames)
     if isinstance(labels, list):
         for k, lab in enumerate(labels):
@@ -405,8 +414,13 @@ def _trajectory(check: _Checker, rel: str, classes: dict[str, int], heights: lis
                       tuple(actions), tuple(gts))
 
 
-def load_replay(root: str | Path) -> ReplayDataset:
+def load_replay(root: str | Path, *, require_heldout: bool = True) -> ReplayDataset:
     """Loads and validates a replay dataset (docs/replay-format.md).
+
+    Args:
+        require_heldout: False accepts a dataset without its held-out set (``"heldout":
+            null``, as ``eal import-bag`` writes one before ``eal label``); its ``heldout``
+            is then empty. A run needs the set.
 
     Raises:
         ReplayDataError: (an :class:`eal.InputError`) listing every problem found.
@@ -462,10 +476,18 @@ def load_replay(root: str | Path) -> ReplayDataset:
         rels = []
     trajectories = [_trajectory(check, r, classes, heights, camera, float(cell_m),
                                 float(yaw_deg)) for r in rels]
-    heldout = _labelled_set(check, meta.get("heldout", "heldout.json"), classes, camera)
+    heldout_file = meta.get("heldout", "heldout.json")
+    if heldout_file is None and not require_heldout:
+        heldout: LabelledFrames | None = LabelledFrames((), ())
+    elif heldout_file is None:
+        check.fail("dataset.json: heldout is null: the dataset has no evaluation set yet "
+                   "(label one with `eal label DIR --export FOLDER`)")
+        heldout = None
+    else:
+        heldout = _labelled_set(check, heldout_file, classes, camera)
     pretrain = (_labelled_set(check, meta["pretrain"], classes, camera)
                 if meta.get("pretrain") else None)
-    if heldout is not None and len(heldout) == 0:
+    if heldout is not None and len(heldout) == 0 and heldout_file is not None:
         check.fail("heldout: no frames (the evaluation needs some)")
     if check.problems:
         raise ReplayDataError(root, check.problems)
