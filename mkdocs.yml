@@ -11,13 +11,21 @@ not_in_nav: |
   /bags/**
 nav:
   - Home: index.md
+  - Getting started: getting-started.md
+  - The method: method.md
   - Guides:
+      - Environments: environments.md
+      - The initial detector: detector.md
+      - Sweeps and reports: experiments.md
       - AI2-THOR: thor.md
       - Replay datasets: replay-format.md
       - "From your robot's bag": robot-bags.md
+      - The paper's presets on a GPU: gpu.md
   - Results: results-cpu.md
+  - Differences from the paper: differences.md
   - Benchmarks: benchmarks.md
   - Design: design.md
+  - Development: development.md
   - API reference:
       - eal: reference/eal.md
       - Native kernels: reference/native.md

@@ -50,3 +50,34 @@ def test_the_reference_covers_the_native_stubs(site):
     anchors = _anchors(site / "reference" / "native" / "index.html")
     missing = [name for name in public if f"eal._eal.{name}" not in anchors]
     assert public and not missing, missing
+
+
+def test_every_table_of_the_results_quotes_its_source_files():
+    """scripts/doc_numbers.py: each decimal number in docs/results-cpu.md's tables is a value
+    of the CSV/JSON file its table names, rounded as shown; a table without sources fails."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import doc_numbers
+    finally:
+        sys.path.pop(0)
+    document = ROOT / "docs" / "results-cpu.md"
+    assert doc_numbers.check(document) == []
+    tables = doc_numbers._tables(document.read_text().splitlines())
+    assert len(tables) >= 10 and all(sources for _, sources, _ in tables)
+
+
+def test_the_number_check_catches_a_wrong_number(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import doc_numbers
+    finally:
+        sys.path.pop(0)
+    (tmp_path / "src.csv").write_text("method,iqm\nrandom,0.6784\n")
+    doc = tmp_path / "doc.md"
+    doc.write_text("<!-- numbers: src.csv -->\n| method | IQM |\n| --- | --- |\n"
+                   "| Random | 0.678 |\n")
+    assert doc_numbers.check(doc) == []
+    doc.write_text(doc.read_text().replace("0.678", "0.679"))
+    assert "0.679 is in none of" in doc_numbers.check(doc)[0]
+    doc.write_text("| method | IQM |\n| --- | --- |\n| Random | 0.678 |\n")
+    assert "without a" in doc_numbers.check(doc)[0]

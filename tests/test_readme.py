@@ -1,19 +1,52 @@
-"""The README's Python example runs as written, and its two Quick start commands are the
-scripts .ci/run calls."""
+"""The README's and getting-started page's Python examples run as written, the README stays
+short, and its two Quick start commands are the scripts .ci/run calls."""
 
 from __future__ import annotations
 
+import inspect
 import re
 from pathlib import Path
+
+import eal
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_python_example_runs(capsys):
-    text = (ROOT / "README.md").read_text()
-    block = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+def _python_blocks(path: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", path.read_text(), re.S)
+
+
+def test_readme_whole_run_example_calls_the_real_entry_point(monkeypatch, capsys):
+    """The README's block, with run_experiment's arguments bound to its real signature and
+    the run itself replaced (a whole run is tests/test_export.py's)."""
+    from eal.config import load_config
+    from eal.run import RunResult, run_experiment
+
+    calls = []
+
+    def fake(*args, **kwargs):
+        bound = inspect.signature(run_experiment).bind(*args, **kwargs)
+        calls.append(bound.arguments)
+        config = load_config(bound.arguments["config"])
+        return RunResult(Path(bound.arguments["out"]), config,
+                         [{"map50": 0.6}, {"map50": 0.7}])
+
+    monkeypatch.setattr(eal, "run_experiment", fake)
+    (block,) = _python_blocks(ROOT / "README.md")
     exec(compile(block, "README.md", "exec"), {})
+    assert calls and calls[0]["config"] == "quick"
+    assert capsys.readouterr().out.strip() == "[0.6, 0.7]"
+
+
+def test_getting_started_kernel_example_runs(capsys):
+    blocks = _python_blocks(ROOT / "docs" / "getting-started.md")
+    kernels = next(b for b in blocks if "eal.Lattice" in b)
+    exec(compile(kernels, "getting-started.md", "exec"), {})
     assert capsys.readouterr().out.strip().endswith("1")
+
+
+def test_readme_is_short():
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 150
 
 
 def test_quick_start_commands_match_ci():

@@ -156,6 +156,8 @@ def test_shipped_sweep_files_expand():
             some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), seeds)
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400
+    small = expand(load_sweep(configs / "sweep-paper-small.toml", "paper"))
+    assert len(small) == 75 and {cfg.rounds for _, cfg in small} == {10}
 
 
 def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
