@@ -6,8 +6,9 @@ simulator budget: R = 10 rounds of T = 400 steps at 640 px, about 4,000 frames) 
 ``python benches/loop_memory.py replay [--trajectories 50 --steps 200]`` (a replay of 10,000
 recorded frames), each with ``--out FILE.json``.
 
-The loops are the real ones (:class:`eal.loop.RoundLoop` on a MuJoCo house, or
-:class:`eal.robot.ReplayLoop` on a dataset written here), with the Adaptive agent,
+The loops are the real ones (:class:`eal.loop.ActiveLearningRounds` with a
+:class:`eal.loop.LatticeWalk` on a MuJoCo house, or a :class:`eal.loop.TrajectoryReplay` of a
+dataset written here), with the Adaptive agent,
 Prediction Discrepancy and the two-stage selection; only the detector's work is shrunk, as
 the benchmark is about the loop's memory: it sees the frames at 64 px and retrains one epoch.
 A thread samples the resident set (``VmRSS``) every 50 ms; the baseline is taken once the
@@ -81,7 +82,7 @@ def sim(args: argparse.Namespace, work: Path) -> dict:
     from eal.config import PRESETS
     from eal.detector import Detector
     from eal.envs.suite import ADAPTATION_HOUSES, suite_class_names, suite_env
-    from eal.loop import RoundLoop
+    from eal.loop import ActiveLearningRounds, LatticeWalk
 
     config = replace(PRESETS["paper"], rounds=args.rounds, steps=args.steps, annotations=20,
                      eval_frames=10, detector=small_detector_config(PRESETS["paper"].detector))
@@ -93,10 +94,11 @@ def sim(args: argparse.Namespace, work: Path) -> dict:
         for s in env.lattice.reachable_states()[:10]:  # each frame with its own labels
             evals.append(env.teleport(int(s)).rgb)
             truths.append(env.ground_truth())
-        loop = RoundLoop(config, env, detector, np.stack(evals), truths,
-                         work / "run", progress=lambda line: None)
+        loop = ActiveLearningRounds(config, detector, (np.stack(evals), truths),
+                                    LatticeWalk(config, env), work / "run",
+                                    progress=lambda line: None)
         measured = measure(loop, args.size, args.size)
-    return {"loop": "simulator (RoundLoop, house 1000)", "rounds": args.rounds,
+    return {"loop": "simulator (a lattice walk, house 1000)", "rounds": args.rounds,
             "steps": args.steps, "frame_px": args.size, **measured}
 
 
@@ -151,7 +153,7 @@ def replay(args: argparse.Namespace, work: Path) -> dict:
     from eal.config import PRESETS
     from eal.detector import Detector
     from eal.envs.replay import load_replay
-    from eal.robot import ReplayLoop
+    from eal.loop import ActiveLearningRounds, TrajectoryReplay
 
     root = work / "dataset"
     t0 = time.perf_counter()
@@ -165,10 +167,12 @@ def replay(args: argparse.Namespace, work: Path) -> dict:
     detector = Detector(config.detector, dataset.class_names, work / "detector")
     detector.pretrain(lambda root: None)
     eval_frames = dataset.read_frames(dataset.heldout.frames)
-    loop = ReplayLoop(config, dataset, detector, eval_frames, list(dataset.heldout.labels),
-                      work / "run", progress=lambda line: None)
+    loop = ActiveLearningRounds(config, detector, (eval_frames, list(dataset.heldout.labels)),
+                                TrajectoryReplay(config, dataset), work / "run",
+                                progress=lambda line: None)
     h, w = args.size * 3 // 4, args.size
-    return {"loop": "replay (ReplayLoop, synthetic recorded dataset)", "rounds": args.rounds,
+    return {"loop": "replay (trajectories replayed, synthetic recorded dataset)",
+            "rounds": args.rounds,
             "trajectories_per_round": per_round, "steps": args.steps, "frame_px": [w, h],
             **measure(loop, w, h), "dataset_write_s": written}
 

@@ -98,8 +98,10 @@ def test_no_import_circle():
 def test_run_names_no_backend_and_plots_no_loop_kind():
     graph = import_graph()
     backends = {m for m in graph if m.startswith("eal.backends.") and m != "eal.backends.base"}
-    assert not graph["eal.run"] & (backends | {"eal.robot", "eal.loop", "eal.envs.suite"})
-    assert not graph["eal.plots"] & {"eal.robot", "eal.loop", "eal.backends"}
+    collectors = {"eal.loop.lattice_walk", "eal.loop.replay", "eal.loop"}
+    assert not graph["eal.run"] & (backends | collectors | {"eal.envs.suite"})
+    assert "eal.loop.rounds" in graph["eal.run"]  # the one round driver
+    assert not graph["eal.plots"] & (collectors | {"eal.loop.rounds", "eal.backends"})
 
 
 def test_the_registry_knows_the_built_in_backends():
@@ -141,13 +143,10 @@ def test_a_new_backend_is_one_registered_class(tmp_path, monkeypatch):
             calls.append("eval")
             return np.zeros((1, 8, 8, 3), np.uint8), []
 
-        def loop(self, detector, eval_frames, eval_truths, out):
-            calls.append("loop")
-            metrics = [{"round": 0, "map50": 0.25}, {"round": 1, "map50": 0.5}]
-            return SimpleNamespace(
-                config=self.config, run=lambda resume: metrics, metrics=metrics, annotated={},
-                method="random / toy", where="the toy scene", draw_map=lambda plt: None,
-                buffer=SimpleNamespace(frames=SimpleNamespace(folder=None)))
+        def collector(self):
+            calls.append("collector")
+            return SimpleNamespace(where="the toy scene", agent_name="toy",
+                                   draw_map=lambda plt, annotated: None)
 
         def close(self):
             calls.append("close")
@@ -162,10 +161,27 @@ def test_a_new_backend_is_one_registered_class(tmp_path, monkeypatch):
         def open(self, config, progress):
             return ToyScene(config, progress)
 
+    class ToyRounds:
+        """The round driver, standing in (it is tested with real collectors elsewhere): it
+        gets the toy scene's detector, held-out set and collector."""
+
+        def __init__(self, config, detector, eval_set, collector, run_dir, **kwargs):
+            calls.append(("rounds", collector.where))
+            self.collector, self.run_dir, self.annotated = collector, run_dir, {}
+            self.metrics = [{"round": 0, "map50": 0.25}, {"round": 1, "map50": 0.5}]
+            self.method, self.where = "random / toy", collector.where
+            self.buffer = SimpleNamespace(frames=SimpleNamespace(folder=None))
+
+        def run(self, resume):
+            return self.metrics
+
+    import eal.loop.rounds
+
+    monkeypatch.setattr(eal.loop.rounds, "ActiveLearningRounds", ToyRounds)
     monkeypatch.setitem(backends._REGISTERED, "toy", ToyBackend())
     metrics = run(replace(PRESETS["quick"], env="toy"), tmp_path / "run",
                   progress=lambda _: None)
     assert metrics[-1]["map50"] == 0.5
-    assert calls == ["detector", "eval", "loop", "close"]
+    assert calls == ["detector", "eval", "collector", ("rounds", "the toy scene"), "close"]
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["suite"] == "toy-suite-v0" and saved["initial_detector"] == {"source": "toy"}

@@ -14,7 +14,7 @@ import eal
 from eal.config import PRESETS, load_config
 from eal.detections import Detections
 from eal.envs.suite import ADAPTATION_HOUSES, suite_class_names, suite_env
-from eal.loop import CollectionBuffer, RoundLoop
+from eal.loop import ActiveLearningRounds, CollectionBuffer, LatticeWalk
 
 pytest.importorskip("mujoco")
 torch = pytest.importorskip("torch")
@@ -68,11 +68,12 @@ def test_buffer_moves_of_algorithm_1(tmp_path, resnet_file, score):
     with suite_env(ADAPTATION_HOUSES[0], image_size=96) as env:
         frames = np.zeros((2, 96, 96, 3), np.uint8)
         truths = [env.ground_truth()] * 2
-        loop = RoundLoop(config, env, det, frames, truths, tmp_path, progress=lambda s: None)
+        loop = ActiveLearningRounds(config, det, (frames, truths), LatticeWalk(config, env),
+                                    tmp_path, progress=lambda s: None)
         metrics = loop.run()
     assert [m["round"] for m in metrics] == [0, 1, 2, 3]
     assert all(0 <= m["score_nonzero_fraction"] <= 1 for m in metrics[1:])
-    assert len(loop.trajectory) == 3 * 12  # exactly T steps a round
+    assert len(loop.collector.trajectory) == 3 * 12  # exactly T steps a round
     assert len(loop.annotated) == 6 and det.retrained_on == [2, 4, 6]
     assert set(loop.annotated) <= set(range(len(loop.buffer)))
     chosen = []
@@ -261,14 +262,17 @@ def test_the_held_out_set_is_the_same_for_every_seed_and_score(tmp_path, monkeyp
         def __init__(self) -> None:
             self.provenance = {"source": "test"}
 
-    def capture(config, env, detector, eval_frames, eval_truths, out, **kwargs):
+    def capture(config, detector, eval_set, collector, run_dir, **kwargs):
+        eval_frames, eval_truths = eval_set
         seen.append((eval_frames.copy(), [t.classes.tolist() for t in eval_truths]))
         raise Captured
 
     import eal.backends.house as house_backend
 
     monkeypatch.setattr(house_backend, "suite_detector", lambda *a, **k: FakeDetector())
-    monkeypatch.setattr(house_backend, "RoundLoop", capture)
+    import eal.loop.rounds
+
+    monkeypatch.setattr(eal.loop.rounds, "ActiveLearningRounds", capture)
     base = replace(PRESETS["quick"], eval_frames=3,
                    detector=replace(PRESETS["quick"].detector, image_size=64))
     for k, (seed, score, agent) in enumerate([(0, "discrepancy", "adaptive"),
@@ -306,8 +310,9 @@ def _fake_run(out, det, resnet, rounds=3, resume=False, lines=None):
     with suite_env(ADAPTATION_HOUSES[0], image_size=64) as env:
         frames = np.zeros((2, 64, 64, 3), np.uint8)
         truths = [env.ground_truth()] * 2
-        loop = RoundLoop(config, env, det, frames, truths, out,
-                         progress=(lines.append if lines is not None else lambda s: None))
+        loop = ActiveLearningRounds(config, det, (frames, truths), LatticeWalk(config, env), out,
+                                    progress=(lines.append if lines is not None
+                                              else lambda s: None))
         return loop, loop.run(resume=resume)
 
 
@@ -331,7 +336,7 @@ def test_a_damaged_last_checkpoint_falls_back_to_the_previous_round(tmp_path, re
     assert any("resuming after round 2" in line for line in lines)
     assert any("not usable" in line and "class id" in line for line in lines)
     assert [m["round"] for m in metrics] == [0, 1, 2, 3]
-    assert loop.trajectory == straight.trajectory
+    assert loop.collector.trajectory == straight.collector.trajectory
     assert sorted(loop.annotated) == sorted(straight.annotated)
 
 
@@ -344,16 +349,19 @@ def test_checkpoints_are_ordered_by_round_number_not_as_text(tmp_path, resnet_fi
         (tmp_path / "run" / "state" / f"round_{r:02d}.json").write_text(
             json.dumps({**state, "round": r, "metrics": metrics}))
         (tmp_path / "run" / "weights" / f"round_{r:02d}.safetensors").write_text("1")
-    assert [r for r, _ in loop._checkpoints()][:2] == [100, 99]
+    from eal.loop.checkpoints import intact_checkpoints
+
+    intact = intact_checkpoints(loop.run_dir, 5, loop.collector.state_problem, lambda s: None)
+    assert [r for r, _ in intact][:2] == [100, 99]
 
 
 def test_a_run_folder_belongs_to_one_run(tmp_path, monkeypatch, capsys):
     import eal.run as run_module
     from eal.cli import main
-    from eal.store import RunFolder
+    from eal.run_dir import RunDir
 
     out = tmp_path / "run"
-    with RunFolder(out):  # another run holds the folder
+    with RunDir(out).lock():  # another run holds the folder
         assert main(["run", "--out", str(out), "--house", "1000"]) == 2
         assert "in use by another run" in capsys.readouterr().err
     (out / "metrics.json").write_text("{}")  # a used folder

@@ -171,24 +171,25 @@ def test_trajectory_choice_follows_the_summed_acquisition(tiny, tmp_path, monkey
 
     import eal.loop.rounds
     from eal.config import PRESETS
-    from eal.robot import ReplayLoop
+    from eal.loop import ActiveLearningRounds, TrajectoryReplay
 
     monkeypatch.setattr(eal.loop.rounds, "make_encoder", lambda *a, **k: None)
     ds = load_replay(tiny)
     det = CountingDetector(ds.class_names)
     config = replace(PRESETS["quick"], env="replay", data=str(tiny), trajectories=2,
                      annotations=2, forest_trees=5)
-    loop = ReplayLoop(config, ds, det, np.zeros((0, 128, 128, 3), np.uint8), [], tmp_path,
-                      progress=lambda s: None)
+    loop = TrajectoryReplay(config, ds)
+    rounds = ActiveLearningRounds(config, det, (np.zeros((0, 128, 128, 3), np.uint8), []), loop,
+                                  tmp_path, progress=lambda s: None)
     # The acquisition is high where x is large: the trajectory reaching furthest in x wins.
-    loop.surrogate.mean_std = lambda x: (x[:, 1] * 10, np.zeros(len(x)))
+    loop.agent.surrogate.mean_std = lambda x: (x[:, 1] * 10, np.zeros(len(x)))
     sums = [float(np.sum(ds.lattice.features(ds.lattice.states(t.poses))[:, 1] * 10))
             for t in ds.trajectories]
-    loop._collect(1)
+    loop.collect(1)
     assert loop.chosen[0] == int(np.argmax(sums))
     assert loop.picks[0]["value"] == pytest.approx(max(sums))
     assert len(loop.chosen) == 2 and len(set(loop.chosen)) == 2
-    assert len(loop.buffer) == 20 and loop.frame_refs[10] == (loop.chosen[1], 0)
+    assert len(rounds.buffer) == 20 and loop.frame_refs[10] == (loop.chosen[1], 0)
     pairs, ra, rb = loop.overlaps()
     assert len(pairs) + loop.skipped_pairs == 18
     assert np.all(pairs[:, 1] == pairs[:, 0] + 1)

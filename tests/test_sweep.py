@@ -168,7 +168,8 @@ def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
 
     from eal.config import ADDED_SETTINGS, load_config
     from eal.experiments.sweep import config_hash
-    from eal.run import STARTED_CONFIG, check_same_config
+    from eal.run import check_same_config
+    from eal.run_dir import RunDir
 
     config = load_config("quick")
     before = config.to_dict()
@@ -179,8 +180,8 @@ def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
         del parent[path[-1]]
     digest = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:10]
     assert config_hash(config) == digest
-    (tmp_path / STARTED_CONFIG).parent.mkdir(parents=True, exist_ok=True)
-    (tmp_path / STARTED_CONFIG).write_text(json.dumps(before))
+    RunDir(tmp_path).started_config_file.parent.mkdir(parents=True, exist_ok=True)
+    RunDir(tmp_path).started_config_file.write_text(json.dumps(before))
     check_same_config(tmp_path, config)
     other = replace(config, detector=replace(config.detector, retrain_interpolation=0.5))
     assert config_hash(other) != digest

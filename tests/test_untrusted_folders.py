@@ -11,7 +11,7 @@ import pytest
 import eal
 from eal.envs.protocol import GroundTruth
 from eal.frames import FrameStore
-from eal.store import LOCK_NAME, RunFolder
+from eal.run_dir import LOCK_NAME, RunLock
 
 
 @pytest.fixture
@@ -35,7 +35,7 @@ def test_a_run_folder_that_is_a_link_is_refused(tmp_path, outside):
     link = tmp_path / "sweep" / "yolov5nu-discrepancy-adaptive-h1000-s0-abc"
     link.parent.mkdir()
     link.symlink_to(outside, target_is_directory=True)
-    with pytest.raises(eal.InputError, match="symbolic link"), RunFolder(link) as folder:
+    with pytest.raises(eal.InputError, match="symbolic link"), RunLock(link) as folder:
         folder.clear()
     _untouched(outside)
 
@@ -54,16 +54,16 @@ def test_a_lock_that_is_a_link_is_never_truncated(tmp_path, outside):
     run = tmp_path / "run"
     run.mkdir()
     (run / LOCK_NAME).symlink_to(outside / "precious.txt")
-    with pytest.raises(eal.InputError, match="link is refused"), RunFolder(run):
+    with pytest.raises(eal.InputError, match="link is refused"), RunLock(run):
         pass
     _untouched(outside)
 
 
 def test_the_lock_is_a_plain_file_held_by_its_run(tmp_path):
     run = tmp_path / "run"
-    with RunFolder(run):
+    with RunLock(run):
         assert (run / LOCK_NAME).read_text().startswith("pid ")
-        with pytest.raises(eal.InputError, match="in use"), RunFolder(run):
+        with pytest.raises(eal.InputError, match="in use"), RunLock(run):
             pass
         assert (run / LOCK_NAME).read_text().startswith("pid ")  # not emptied by the refusal
 
@@ -82,7 +82,7 @@ def test_clearing_a_run_folder_removes_links_not_their_targets(tmp_path, outside
     run.mkdir()
     (run / "old-frames").symlink_to(outside, target_is_directory=True)
     (run / "old-file").symlink_to(outside / "precious.txt")
-    with RunFolder(run) as folder:
+    with RunLock(run) as folder:
         folder.clear()
         assert folder.leftovers() == []
     _untouched(outside)

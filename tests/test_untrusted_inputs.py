@@ -412,9 +412,10 @@ def test_kernels_read_a_private_copy_of_their_inputs():
 @pytest.mark.parametrize("content", [b"not json", b"[1, 2]", b"\xff\xfe"])
 def test_a_damaged_started_config_refuses_the_resume_with_why(tmp_path, content):
     from eal.config import load_config
-    from eal.run import STARTED_CONFIG, check_same_config
+    from eal.run import check_same_config
+    from eal.run_dir import RunDir
 
-    path = tmp_path / STARTED_CONFIG
+    path = RunDir(tmp_path).started_config_file
     path.parent.mkdir(parents=True)
     path.write_bytes(content)
     with pytest.raises(eal.InputError, match="started with"):

@@ -270,21 +270,16 @@ def test_convert_weights_needs_trust(tmp_path, capsys):
 def test_resume_falls_back_when_round_weights_are_crafted(crafted, tmp_path):
     """A replaced ``weights/round_NN.safetensors`` is never unpickled: the resume says why
     and goes back to the last round whose weights read."""
-    from eal.loop.checkpoints import Checkpoints
-    from eal.store import round_weights
+    from eal.loop.checkpoints import intact_checkpoints, load_round_weights
+    from eal.run_dir import RunDir
 
     files, marker = crafted
     det = Detector(DetectorConfig(image_size=64), ["a"], tmp_path / "work")
     run = tmp_path / "run"
     said = []
 
-    class Loop(Checkpoints):
-        out = run
-        detector = det
-        progress = staticmethod(said.append)
-
     for r in (1, 2):
-        path = round_weights(run, r)
+        path = RunDir(run).weights(r)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(files["detection-model"].read_bytes())
         state = run / "state" / f"round_{r:02d}.json"
@@ -293,7 +288,10 @@ def test_resume_falls_back_when_round_weights_are_crafted(crafted, tmp_path):
             "round": r, "buffer_states": [], "annotated": [],
             "rng": np.random.default_rng(0).bit_generator.state, "class_ap": [0.0],
             "metrics": [{"round": k} for k in range(r + 1)]}))
-    assert Loop()._restore() is None
+    # What the round driver's resume does: the newest intact checkpoint whose weights load.
+    usable = [r for r, _ in intact_checkpoints(RunDir(run), 1, lambda state: None, said.append)
+              if load_round_weights(RunDir(run), r, det, said.append)]
+    assert usable == []
     assert not marker.exists()
     assert sum("not usable" in line for line in said) == 2
 

@@ -103,12 +103,10 @@ def _runtime(path: Path, fmt: str) -> Callable[[Any], np.ndarray] | None:
 
 
 def _last_round(run_dir: Path) -> int:
-    from eal.store import round_weights
+    from eal.run_dir import RunDir
 
-    rounds = sorted(int(p.stem.removeprefix("round_")) for p in
-                    (run_dir / "weights").glob("round_*.safetensors")
-                    if p.stem.removeprefix("round_").isdigit())
-    if not rounds or not round_weights(run_dir, rounds[-1]).is_file():
+    rounds = RunDir(run_dir).weight_rounds()
+    if not rounds:
         raise InputError(f"export: {str(run_dir)!r} holds no round weights "
                          f"(weights/round_NN.safetensors); is it a run folder?")
     return rounds[-1]
@@ -136,20 +134,21 @@ def export_run(run_dir: str | Path, *, round_index: int | None = None, fmt: str 
     from eal.detector import Detector
     from eal.detector.ultralytics_glue import prepare_ultralytics
     from eal.detector.weights import load_network, read_weights
-    from eal.store import read_json, round_weights, write_json
+    from eal.files import read_json, write_json
+    from eal.run_dir import RunDir
 
     if fmt not in FORMATS:
         raise InputError(f"export: format must be one of {list(FORMATS)}, got {fmt!r}")
     run_dir = Path(run_dir)
     try:
-        config = RunConfig.from_dict(read_json(run_dir / "config.json"))
+        config = RunConfig.from_dict(read_json(RunDir(run_dir).config_file))
     except (OSError, ValueError, TypeError) as err:
         raise InputError(f"export: {str(run_dir)!r} is not a run folder ({err})") from err
     r = _last_round(run_dir) if round_index is None else int(round_index)
-    weights = round_weights(run_dir, r)
+    weights = RunDir(run_dir).weights(r)
     if not weights.is_file():
         raise InputError(f"export: round {r} of {str(run_dir)!r} has no weights ({weights})")
-    out = Path(out) if out is not None else run_dir / "export"
+    out = Path(out) if out is not None else RunDir(run_dir).export
     out.mkdir(parents=True, exist_ok=True)
     prepare_ultralytics()
     from ultralytics.engine.exporter import Exporter

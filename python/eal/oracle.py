@@ -25,7 +25,7 @@ import numpy as np
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
 from eal.evaluation import iou_matrix
-from eal.store import write_json
+from eal.files import write_json
 
 __all__ = [
     "OwlOracle",

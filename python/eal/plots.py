@@ -1,5 +1,5 @@
-"""Figures of one run: mAP50 per round, the run's map (each loop draws its own:
-:meth:`eal.loop.ActiveLearningRounds.draw_map`) and the selected frames with their labels."""
+"""Figures of one run: mAP50 per round, the run's map (each collector draws its own:
+:meth:`eal.loop.collector.Collector.draw_map`) and the selected frames with their labels."""
 
 from __future__ import annotations
 
@@ -40,7 +40,7 @@ def plot_run(loop: ActiveLearningRounds, out: Path) -> list[Path]:
     fig.savefig(written[-1], dpi=120)
     plt.close(fig)
 
-    drawn = loop.draw_map(plt)
+    drawn = loop.collector.draw_map(plt, sorted(loop.annotated))
     if drawn is not None:
         name, fig = drawn
         written.append(out / name)

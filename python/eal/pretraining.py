@@ -42,7 +42,7 @@ from eal.envs.suite import (
     suite_env,
 )
 from eal.errors import InputError
-from eal.store import read_json, write_json
+from eal.files import read_json, write_json
 
 __all__ = [
     "CARD_FORMAT",

@@ -12,10 +12,11 @@ from pathlib import Path
 from eal.backends import get_backend
 from eal.config import RunConfig, apply_settings, load_config, without_added_defaults
 from eal.errors import InputError
-from eal.store import RunFolder, read_json, write_json
+from eal.files import read_json, write_json
+from eal.run_dir import RunDir
 
-__all__ = ["RunResult", "check_same_config", "record_initial_detector", "resume", "run",
-           "run_experiment", "run_rounds"]
+__all__ = ["RunResult", "check_same_config", "make_oracle", "record_initial_detector", "resume",
+           "run", "run_experiment", "run_rounds"]
 
 
 def record_initial_detector(out: Path, detector) -> None:
@@ -32,27 +33,30 @@ def record_initial_detector(out: Path, detector) -> None:
     write_json(path, saved)
 
 
-def run_rounds(loop, out: Path, progress: Callable[[str], None], resume: bool) -> list[dict]:
-    """Runs a round loop (either path) with the configured oracle, then draws its plots.
+def make_oracle(config: RunConfig, class_names: list[str], run_dir: RunDir):
+    """The configured oracle as :class:`eal.loop.ActiveLearningRounds` takes it (a function
+    of the run's buffer), or None for the collector's ground truth: ``oracle = "owl"`` gives
+    OWLv2 proposals, corrected by a person when ``review`` is set."""
+    if config.oracle != "owl":
+        return None
+    from eal.oracle import OwlOracle, ReviewOracle
 
-    ``oracle = "owl"`` replaces the loop's own ground truth by OWLv2 proposals, corrected by
-    a person when ``review`` is set."""
-    config = loop.config
-    if config.oracle == "owl":
-        from eal.oracle import OwlOracle, ReviewOracle
+    owl = OwlOracle(config.owl_weights, class_names, device=config.detector.device)
+    return lambda buffer: ReviewOracle(owl, lambda f: buffer.frames[f], class_names,
+                                       run_dir.review, review=config.review)
 
-        names = loop.detector.class_names
-        owl = OwlOracle(config.owl_weights, names, device=config.detector.device)
-        loop.oracle = ReviewOracle(owl, lambda f: loop.buffer.frames[f], names,
-                                   Path(out) / "review", review=config.review)
-    metrics = loop.run(resume=resume)
+
+def run_rounds(rounds, progress: Callable[[str], None], resume: bool) -> list[dict]:
+    """Runs the rounds, then draws the plots and removes the frames a resume no longer
+    needs."""
+    metrics = rounds.run(resume=resume)
     try:
         from eal.plots import plot_run
 
-        plot_run(loop, Path(out) / "plots")
+        plot_run(rounds, rounds.run_dir.plots)
     except ImportError:  # matplotlib is optional
         progress("matplotlib is not installed: no plots")
-    frames = loop.buffer.frames
+    frames = rounds.buffer.frames
     if frames.folder is not None:  # kept while a resume could read them; re-renderable after
         frames.clear()
         shutil.rmtree(frames.folder, ignore_errors=True)
@@ -72,13 +76,13 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
     The run holds ``out`` locked while it writes (a second run on it is refused). A fresh run
     needs an empty (or new) folder; ``overwrite`` empties a used one first.
     """
-    out = Path(out)
+    run_dir = RunDir(out)
     backend = get_backend(config.env)
     config.detector.check_model()  # an unknown model is said before anything is written
     backend.check(config)
-    with RunFolder(out) as folder:
+    with run_dir.lock() as folder:
         if resume:
-            check_same_config(out, config)
+            check_same_config(run_dir, config)
         else:
             if folder.leftovers():
                 if not overwrite:
@@ -87,9 +91,9 @@ def run(config: RunConfig, out: Path, progress: Callable[[str], None] = print,
                         f"--resume {out}, or start afresh with --overwrite")
                 progress(f"run: emptying {out} (--overwrite)")
                 folder.clear()
-            write_json(out / "config.json", {"suite": backend.suite, **config.to_dict()})
-            write_json(out / STARTED_CONFIG, config.to_dict())
-        return _run_locked(config, out, progress, resume)
+            write_json(run_dir.config_file, {"suite": backend.suite, **config.to_dict()})
+            write_json(run_dir.started_config_file, config.to_dict())
+        return _run_locked(config, run_dir, progress, resume)
 
 
 @dataclass(frozen=True)
@@ -139,10 +143,6 @@ def run_experiment(config: RunConfig | str = "quick", out: str | Path | None = N
     return RunResult(Path(out), config, metrics)
 
 
-STARTED_CONFIG = "state/started_config.json"
-"""A run's configuration as it started: ``--resume`` refuses a ``config.json`` edited since."""
-
-
 def _flatten(value: object, prefix: str = "") -> dict[str, object]:
     if isinstance(value, dict):
         out: dict[str, object] = {}
@@ -152,10 +152,11 @@ def _flatten(value: object, prefix: str = "") -> dict[str, object]:
     return {prefix.rstrip("."): value}
 
 
-def check_same_config(out: Path, config: RunConfig) -> None:
+def check_same_config(out: Path | RunDir, config: RunConfig) -> None:
     """Raises :class:`eal.InputError` naming every setting in which ``config`` differs from
-    the configuration that started the run in ``out``."""
-    path = Path(out) / STARTED_CONFIG
+    the configuration that started the run in ``out`` (its ``state/started_config.json``:
+    ``--resume`` refuses a ``config.json`` edited since)."""
+    path = (out if isinstance(out, RunDir) else RunDir(out)).started_config_file
     if not path.exists():
         return  # a run made before eal recorded it: nothing to compare with
     try:
@@ -175,30 +176,29 @@ def check_same_config(out: Path, config: RunConfig) -> None:
                          f"({detail}); resume it unchanged, or start a new run")
 
 
-def _run_locked(config: RunConfig, out: Path, progress: Callable[[str], None],
+def _run_locked(config: RunConfig, run_dir: RunDir, progress: Callable[[str], None],
                 resume: bool) -> list[dict]:
+    from eal.loop.rounds import ActiveLearningRounds
+
     started = time.perf_counter()
     with get_backend(config.env).open(config, progress) as scene:
-        detector = scene.initial_detector(out / "detector")
-        record_initial_detector(out, detector)
+        detector = scene.initial_detector(run_dir.detector_workdir)
+        record_initial_detector(run_dir.path, detector)
         progress(f"initial detector ready ({time.perf_counter() - started:.0f} s; "
                  f"{detector.provenance.get('source', 'given')})")
-        eval_frames, eval_truths = scene.eval_set()
-        loop = scene.loop(detector, eval_frames, eval_truths, out)
-        metrics = run_rounds(loop, out, progress, resume)
-    progress(f"done in {time.perf_counter() - started:.0f} s: {out}")
+        eval_set = scene.eval_set()
+        rounds = ActiveLearningRounds(config, detector, eval_set, scene.collector(), run_dir,
+                                      oracle=make_oracle(config, scene.class_names, run_dir),
+                                      progress=progress)
+        metrics = run_rounds(rounds, progress, resume)
+    progress(f"done in {time.perf_counter() - started:.0f} s: {run_dir.path}")
     return metrics
 
 
 def resume(out: Path, progress: Callable[[str], None] = print) -> list[dict]:
     """Continues the interrupted run in ``out`` with its saved configuration."""
-    path = Path(out) / "config.json"
-    if not path.exists():
-        raise InputError(f"resume: {str(out)!r} holds no run (no config.json)")
     try:
-        saved = read_json(path)
-    except (OSError, ValueError) as err:
-        raise InputError(f"resume: {str(path)!r} is unreadable: {err}") from err
-    if not isinstance(saved, dict):
-        raise InputError(f"resume: {str(path)!r} does not hold a configuration")
+        saved = RunDir(out).read_config()
+    except InputError as err:
+        raise InputError(f"resume: {err}") from err
     return run(RunConfig.from_dict(saved), Path(out), progress, resume=True)

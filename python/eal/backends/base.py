@@ -4,9 +4,9 @@ opens for one run.
 A backend is where a run's world comes from: the embedded MuJoCo house suite, AI2-THOR on
 ProcTHOR houses, or recorded robot trajectories. For one run it opens a :class:`Scene`: the
 class names, the initial detector (pretrained on the backend's pretraining set), the static
-held-out set of the adaptation house, and the round loop that fits it (an agent walking a
+held-out set of the adaptation house, and the collector that fits it (an agent walking a
 lattice, or trajectories replayed). :func:`eal.run` drives every backend through this
-interface only.
+interface only, and :class:`eal.loop.ActiveLearningRounds` runs the rounds.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from eal.config import RunConfig
     from eal.detector import Detector
     from eal.envs.protocol import GroundTruth
-    from eal.loop import ActiveLearningRounds
+    from eal.loop import Collector
 
 __all__ = ["Backend", "Scene"]
 
@@ -58,9 +58,9 @@ class Scene(ABC):
         and their labels. It never depends on the run's seed, score or agent."""
 
     @abstractmethod
-    def loop(self, detector: Detector, eval_frames: np.ndarray,
-             eval_truths: list[GroundTruth], out: Path) -> ActiveLearningRounds:
-        """The round loop of this backend, writing into the run directory ``out``."""
+    def collector(self) -> Collector:
+        """How this backend's runs collect frames (:mod:`eal.loop.collector`): an agent
+        walking the house's lattice, or recorded trajectories replayed."""
 
     def close(self) -> None:
         """Releases what the scene opened (the environment's simulator process or renderer)."""

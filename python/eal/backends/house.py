@@ -3,7 +3,7 @@
 The initial detector comes from :func:`eal.pretraining.suite_detector` (cached, shipped with
 the package, or pretrained on the suite's 64 pretraining houses); the held-out set is the
 house's static set (:func:`eal.envs.suite.static_eval_set`); the Adaptive, frontier, sweep or
-random agent walks the house's lattice (:class:`eal.loop.RoundLoop`).
+random agent walks the house's lattice (:class:`eal.loop.LatticeWalk`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from eal.envs.suite import (
     suite_env,
 )
 from eal.errors import InputError
-from eal.loop import RoundLoop
+from eal.loop import LatticeWalk
 from eal.pretraining import suite_detector
 
 __all__ = ["BACKEND", "HouseBackend", "HouseScene"]
@@ -47,11 +47,9 @@ class HouseScene(Scene):
                                 self.config.detector.image_size)
         return evals.frames, evals.labels
 
-    def loop(self, detector: Detector, eval_frames: np.ndarray,
-             eval_truths: list[GroundTruth], out: Path) -> RoundLoop:
+    def collector(self) -> LatticeWalk:
         self._env = suite_env(self.config.house, image_size=self.config.detector.image_size)
-        return RoundLoop(self.config, self._env, detector, eval_frames, eval_truths, out,
-                         progress=self.progress)
+        return LatticeWalk(self.config, self._env)
 
 
 class HouseBackend(Backend):

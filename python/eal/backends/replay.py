@@ -1,8 +1,8 @@
 """Recorded trajectories as a backend (``env = "replay"``, paper §V).
 
 The dataset's pretraining split makes the initial detector (or the given weights file is used as
-it is), its held-out split is the evaluation set, and :class:`eal.robot.ReplayLoop` replays
-whole trajectories chosen by the summed acquisition.
+it is), its held-out split is the evaluation set, and :class:`eal.loop.TrajectoryReplay` replays
+whole trajectories chosen by a trajectory agent (:mod:`eal.agents.trajectories`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from eal.detector import Detector, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
 from eal.envs.replay import ReplayDataset, load_replay
 from eal.errors import InputError
-from eal.robot import ReplayLoop
+from eal.loop import TrajectoryReplay
 
 __all__ = ["BACKEND", "ReplayBackend", "ReplayScene", "pretraining_set"]
 
@@ -66,10 +66,8 @@ class ReplayScene(Scene):
         heldout = self.dataset.heldout
         return self.dataset.read_frames(heldout.frames), list(heldout.labels)
 
-    def loop(self, detector: Detector, eval_frames: np.ndarray,
-             eval_truths: list[GroundTruth], out: Path) -> ReplayLoop:
-        return ReplayLoop(self.config, self.dataset, detector, eval_frames, eval_truths, out,
-                          progress=self.progress)
+    def collector(self) -> TrajectoryReplay:
+        return TrajectoryReplay(self.config, self.dataset)
 
 
 class ReplayBackend(Backend):
@@ -83,6 +81,11 @@ class ReplayBackend(Backend):
         if not Path(config.data).is_dir():
             raise InputError(f"config: data {config.data!r} is not a folder (env 'replay' "
                              f"reads a replay dataset's folder)")
+        from eal.agents.trajectories import TRAJECTORY_AGENTS
+
+        if config.agent not in TRAJECTORY_AGENTS:
+            raise InputError(f"config: agent {config.agent!r} walks a lattice; the replay "
+                             f"path chooses trajectories with {sorted(TRAJECTORY_AGENTS)}")
 
     def run_name(self, config: RunConfig) -> str:
         return f"replay-{Path(config.data or 'data').name}"

@@ -4,7 +4,7 @@
 adaptation houses (0 to 9; :class:`eal.envs.procthor.ProcthorSuite`). The initial detector
 is pretrained on the suite's pretraining houses (a weights file, e.g. COCO weights converted, is
 fine-tuned there as the paper does), evaluated on the house's static held-out set, and an
-agent walks the house's lattice (:class:`eal.loop.RoundLoop`).
+agent walks the house's lattice (:class:`eal.loop.LatticeWalk`).
 """
 
 from __future__ import annotations
@@ -20,13 +20,13 @@ from eal.detector import Detector
 from eal.envs.procthor import THOR_SUITE_VERSION, ProcthorSuite
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.loop import RoundLoop
+from eal.loop import LatticeWalk
 
 __all__ = ["BACKEND", "ThorBackend", "ThorScene"]
 
 
 class ThorScene(Scene):
-    """One adaptation house of a ProcTHOR suite; AI2-THOR starts with the loop."""
+    """One adaptation house of a ProcTHOR suite; AI2-THOR starts with the collector."""
 
     def __init__(self, config: RunConfig, progress: Callable[[str], None]) -> None:
         super().__init__(config, progress)
@@ -55,13 +55,11 @@ class ThorScene(Scene):
                                     self.config.detector.image_size, self._names)
         return evals.frames, evals.labels
 
-    def loop(self, detector: Detector, eval_frames: np.ndarray,
-             eval_truths: list[GroundTruth], out: Path) -> RoundLoop:
+    def collector(self) -> LatticeWalk:
         self._env = self.suite.env(self.line, image_size=self.config.detector.image_size,
                                    class_names=self._names)
-        return RoundLoop(self.config, self._env, detector, eval_frames, eval_truths, out,
-                         progress=self.progress,
-                         where=f"ProcTHOR house {self.config.house} (line {self.line})")
+        return LatticeWalk(self.config, self._env,
+                           where=f"ProcTHOR house {self.config.house} (line {self.line})")
 
 
 class ThorBackend(Backend):

@@ -38,8 +38,8 @@ from eal.detector.weights import (
 )
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import EalError, InputError
+from eal.files import write_json
 from eal.progress import batch_starts
-from eal.store import write_json
 
 __all__ = ["Detector"]
 

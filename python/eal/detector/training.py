@@ -139,7 +139,7 @@ def _trainer_class():
             import torch
             from safetensors.torch import save
 
-            from eal.store import atomic_write_bytes
+            from eal.files import atomic_write_bytes
 
             # What ultralytics' last.pt holds: the EMA, rounded through float16 (overflow
             # clamped), in the default memory layout.

@@ -300,7 +300,7 @@ def write_weights(path: str | os.PathLike, state: Mapping, architecture: Mapping
     tensors = {k: _compact(v.detach().to("cpu").contiguous()) for k, v in state.items()}
     header = {"format": FORMAT, "architecture": json.dumps(arch, sort_keys=True),
               "class_names": json.dumps([str(c) for c in class_names])}
-    from eal.store import atomic_write_bytes
+    from eal.files import atomic_write_bytes
 
     atomic_write_bytes(path, save(tensors, metadata=header))
     return path

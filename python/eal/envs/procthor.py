@@ -43,7 +43,7 @@ from eal.envs.thor import (
     start_controller,
 )
 from eal.errors import EalError, InputError
-from eal.store import read_json, write_json
+from eal.files import read_json, write_json
 
 __all__ = ["ADAPTATION", "MIN_HOUSES_PER_CLASS", "MIN_ROOMS", "OBJECT_TYPES", "PRETRAINING",
            "THOR_SUITE_VERSION", "ProcthorSuite", "controller_options", "eligible",

@@ -22,7 +22,7 @@ import numpy as np
 from eal.envs.house.generator import CLASS_NAMES, generate_house
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.store import atomic_write_bytes
+from eal.files import atomic_write_bytes
 
 __all__ = [
     "ADAPTATION_HOUSES",

@@ -28,8 +28,9 @@ from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 from eal.evaluation import annotated_split, f1_score, match
+from eal.files import atomic_write_bytes, markdown_text, read_json, write_csv
+from eal.run_dir import RunDir
 from eal.selection import stage_one
-from eal.store import atomic_write_bytes, markdown_text, read_json, round_weights, write_csv
 
 __all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
            "selection_diagnostics", "spearman"]
@@ -96,11 +97,11 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
         two say how much of each a selection made.
     """
     run_dir = Path(run_dir)
-    config = _read(run_dir / "config.json")
+    config = _read(RunDir(run_dir).config_file)
     if config.get("env", "house") != "house":
         raise InputError("diagnose: selection diagnostics need a suite (house) run")
-    metrics = _read(run_dir / "metrics.json")["rounds"]
-    trajectory = _read(run_dir / "trajectory.json")["states"]
+    metrics = _read(RunDir(run_dir).metrics_json)["rounds"]
+    trajectory = _read(RunDir(run_dir).trajectory_file)["states"]
     lattice = _house_lattice(int(config["house"])) if lattice is None else lattice
     cells = lattice.states_of(np.asarray(trajectory, np.int64))[:, :2] if trajectory \
         else np.zeros((0, 2), np.int64)
@@ -118,7 +119,7 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
     annotated_classes: set[int] = set()
     for m in metrics[1:]:
         r = int(m["round"])
-        sel = _read(run_dir / "selections" / f"round_{r:02d}.json")
+        sel = _read(RunDir(run_dir).selection(r))
         selected = sel["selected"]
         frames = np.array([s["frame"] for s in selected], np.int64)
         collected = np.searchsorted(round_ends, frames, side="right") + 1
@@ -130,7 +131,7 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
             distance = float("nan")
         classes: list[int] = []
         for f in frames:
-            path = run_dir / "oracle" / f"frame_{int(f):06d}.json"
+            path = RunDir(run_dir).oracle_answer(int(f))
             if path.exists():
                 classes.extend(int(c) for c in _read(path)["classes"])
         annotated_classes.update(classes)
@@ -239,28 +240,28 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
     from eal.scoring import ScoringContext, score
 
     run_dir = Path(run_dir)
-    config = RunConfig.from_dict(_read(run_dir / "config.json"))
+    config = RunConfig.from_dict(_read(RunDir(run_dir).config_file))
     if config.env != "house":
         raise InputError("diagnose: the score study needs a suite (house) run")
-    metrics = _read(run_dir / "metrics.json")["rounds"]
+    metrics = _read(RunDir(run_dir).metrics_json)["rounds"]
     if not 1 <= round_index < len(metrics):
         raise InputError(f"diagnose: round {round_index} is not a finished round of "
                          f"{str(run_dir)!r} (it has {len(metrics) - 1})")
-    weights = round_weights(run_dir, round_index - 1)
+    weights = RunDir(run_dir).weights(round_index - 1)
     n_frames = int(metrics[round_index]["buffer_frames"])
-    trajectory = _read(run_dir / "trajectory.json")["states"]
+    trajectory = _read(RunDir(run_dir).trajectory_file)["states"]
     states: list[int] = list(dict.fromkeys(int(s) for s in trajectory))[:n_frames]
     annotated = set()
     for r in range(1, round_index):
         annotated |= {s["frame"] for s in
-                      _read(run_dir / "selections" / f"round_{r:02d}.json")["selected"]}
+                      _read(RunDir(run_dir).selection(r))["selected"]}
     candidates = np.array([f for f in range(len(states)) if f not in annotated], np.int64)
     pool = config.pool_factor * config.annotations if pool is None else int(pool)
     top_a = min(pool, config.annotations)
 
     names = suite_class_names()
     detector = Detector(replace(config.detector, conf=min(confidences)), names,
-                        run_dir / "detector", progress=None)
+                        RunDir(run_dir).detector_workdir, progress=None)
     detector.load(weights)
     frames, truths = [], []
     with suite_env(config.house, image_size=config.detector.image_size) as env:
@@ -341,8 +342,9 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     if not Path(root).is_dir():  # a report's runs.csv lacks what a run folder holds
         raise InputError(f"diagnose: {str(root)!r} is not a folder of runs (diagnose reads "
                          "each run's annotations and collections, not a report's table)")
-    # find_runs names a replay run's agent "replay"; the rest are suite runs.
-    runs = [r for r in find_runs(Path(root)) if not r.method.endswith(" / replay")]
+    # A replay run's agent is its trajectory choice (eal.run_dir.method_of); the rest are
+    # suite runs.
+    runs = [r for r in find_runs(Path(root)) if " / replay" not in r.method]
     if not runs:
         raise InputError(f"diagnose: no finished suite run under {str(root)!r}")
     out = Path(out) if out is not None else Path(root) / "diagnostics"
@@ -437,12 +439,12 @@ def collection_figure(run_dirs: Sequence[str | Path], path: str | Path, *,
     if not run_dirs:
         raise InputError("diagnose: collection_figure needs at least one run")
     labels = [d.name for d in run_dirs] if labels is None else list(labels)
-    rounds = max(1, min(rounds, max(len(_read(d / "metrics.json")["rounds"]) - 1
+    rounds = max(1, min(rounds, max(len(_read(RunDir(d).metrics_json)["rounds"]) - 1
                                     for d in run_dirs)))
     fig, axes = plt.subplots(len(run_dirs), rounds, figsize=(2.4 * rounds, 2.5 * len(run_dirs)),
                              squeeze=False)
     for row, (run_dir, label) in enumerate(zip(run_dirs, labels, strict=True)):
-        names = _read(run_dir / "metrics.json").get("class_names", [])
+        names = _read(RunDir(run_dir).metrics_json).get("class_names", [])
         for r in range(1, rounds + 1):
             ax = axes[row][r - 1]
             ax.set_xticks([])
@@ -451,15 +453,15 @@ def collection_figure(run_dirs: Sequence[str | Path], path: str | Path, *,
                 ax.set_title(f"round {r}", fontsize=9)
             if r == 1:
                 ax.set_ylabel(label, fontsize=9)
-            selection = run_dir / "selections" / f"round_{r:02d}.json"
+            selection = RunDir(run_dir).selection(r)
             if not selection.exists() or not _read(selection)["selected"]:
                 continue
             frame = int(_read(selection)["selected"][0]["frame"])
-            image = cv2.imread(str(run_dir / "annotations" / "images" / f"frame{frame:06d}.png"))
+            image = cv2.imread(str(RunDir(run_dir).annotation_image(frame)))
             if image is None:
                 continue
             ax.imshow(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-            answer = run_dir / "oracle" / f"frame_{frame:06d}.json"
+            answer = RunDir(run_dir).oracle_answer(frame)
             truth = _read(answer) if answer.exists() else {"boxes": [], "classes": []}
             for (x0, y0, x1, y1), c in zip(truth["boxes"], truth["classes"], strict=True):
                 ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1,

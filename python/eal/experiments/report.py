@@ -23,7 +23,8 @@ from eal.experiments.aggregate import (
     runs_to_separate,
     stratified_bootstrap_ci,
 )
-from eal.store import atomic_write_bytes, csv_value, markdown_text, read_json, write_csv
+from eal.files import atomic_write_bytes, csv_value, markdown_text, read_json, write_csv
+from eal.run_dir import RunDir, method_of
 
 __all__ = ["METRIC_RANGES", "RUNS_TABLE", "Key", "RunRecord", "check_metric", "comparisons",
            "distinct_runs", "find_runs", "make_report", "source_folder", "write_runs_table"]
@@ -134,15 +135,13 @@ def find_runs(root: Path) -> list[RunRecord]:
                     and isinstance(metrics.get("rounds", []), list)
                     and all(isinstance(m, dict) for m in metrics.get("rounds", []))):
                 raise TypeError("a JSON object of rounds")
-            if len(metrics.get("rounds", [])) < config.get("rounds", 0) + 1:
+            if not RunDir(metrics_path.parent).finished(int(config.get("rounds", 0))):
                 continue  # unfinished: left out
-            # A replay run's "agent" is the trajectory choice, whatever the config's agent says.
-            agent = "replay" if config.get("env") == "replay" else config["agent"]
             rounds = metrics["rounds"]
             for k, row in enumerate(rounds):
                 for name in ROUND_METRICS:
                     check_metric(name, row.get(name), f"{str(metrics_path)!r} round {k}")
-            runs.append(RunRecord(metrics_path.parent, f"{config['score']} / {agent}",
+            runs.append(RunRecord(metrics_path.parent, method_of(config),
                                   config["detector"]["model"], int(config["house"]),
                                   int(config["seed"]), rounds, settings_fingerprint(config)))
         except (AttributeError, KeyError, TypeError, ValueError) as err:

@@ -26,7 +26,8 @@ from eal.config import (
     without_added_defaults,
 )
 from eal.errors import InputError
-from eal.store import read_json
+from eal.files import read_json
+from eal.run_dir import RunDir
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "some_seeds"]
 
@@ -118,7 +119,7 @@ def expand(spec: SweepSpec) -> list[tuple[str, RunConfig]]:
 def _holds(out: Path, config: RunConfig) -> bool:
     """Whether the run directory ``out`` was started with exactly ``config``."""
     try:
-        saved = read_json(out / "config.json")
+        saved = read_json(RunDir(out).config_file)
     except (OSError, ValueError):
         return False
     for key in RUN_RECORD_KEYS:
@@ -127,26 +128,21 @@ def _holds(out: Path, config: RunConfig) -> bool:
 
 
 def is_finished(out: Path, config: RunConfig) -> bool:
-    try:
-        metrics = read_json(out / "metrics.json")
-    except (OSError, ValueError):
-        return False
-    if not isinstance(metrics, dict) or not isinstance(metrics.get("rounds", []), list):
-        return False
-    return _holds(out, config) and len(metrics.get("rounds", [])) == config.rounds + 1
+    """Whether ``out`` holds ``config``'s run, finished (:meth:`eal.RunDir.finished`)."""
+    return _holds(out, config) and RunDir(out).finished(config.rounds)
 
 
-def _checkpoint_files(out: Path, config: RunConfig) -> list[Path]:
+def _checkpoint_rounds(out: Path, config: RunConfig) -> list[int]:
     """The round checkpoints under ``out`` when it holds ``config``'s run; none otherwise (a
     folder of another configuration is started afresh, not resumed)."""
-    return list((out / "state").glob("round_*.json")) if _holds(out, config) else []
+    return RunDir(out).checkpoint_rounds() if _holds(out, config) else []
 
 
 def _run_one(out: str, config: RunConfig) -> str:
     from eal.run import run
 
     path = Path(out)
-    started = bool(_checkpoint_files(path, config))
+    started = bool(_checkpoint_rounds(path, config))
     # A folder the sweep names by the run's settings belongs to that run: a start afresh
     # (nothing finished, or another configuration) replaces what a cut-off attempt left.
     run(config, path, progress=lambda line: None, resume=started, overwrite=not started)
@@ -225,7 +221,7 @@ def _work_left(out: Path, config: RunConfig) -> float:
     share: a run with every round checkpointed still writes its metrics."""
     if config.rounds < 1:
         return 1.0
-    done = sum(1 for f in _checkpoint_files(out, config) if f.stem != "round_00")
+    done = sum(1 for r in _checkpoint_rounds(out, config) if r != 0)
     return max(config.rounds - done, 0.1) / config.rounds
 
 

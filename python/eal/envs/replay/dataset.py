@@ -263,7 +263,7 @@ class _Checker:
         return full
 
     def json(self, path: Path, where: str) -> object | None:
-        from eal.store import read_json
+        from eal.files import read_json
 
         try:
             return read_json(path)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from eal.errors import InputError
-from eal.store import read_json, write_json
+from eal.files import read_json, write_json
 
 __all__ = ["LabelledImage", "copy_labelled_set", "export_for_labelling", "import_labelling",
            "label_names", "read_label_file"]

@@ -1,9 +1,9 @@
-"""Algorithm 1 in a simulator: an agent walks the house's lattice for T steps a round."""
+"""Collection in a simulator: an agent walks the house's lattice for T steps a round (the
+:class:`eal.loop.collector.Collector` of the house and AI2-THOR backends)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from pathlib import Path
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -11,83 +11,68 @@ from eal.agents import AGENTS, AgentContext
 from eal.config import RunConfig
 from eal.consistency import paper_thresholds
 from eal.detections import Detections
-from eal.detector import Detector
 from eal.envs.protocol import Environment, GroundTruth
+from eal.files import write_json
 from eal.frames import FrameStore
 from eal.loop.buffer import CollectionBuffer
-from eal.loop.rounds import ActiveLearningRounds
+from eal.loop.collector import Shared
+from eal.run_dir import RunDir
 from eal.scoring import ScoringContext
-from eal.store import write_json
 
-__all__ = ["RoundLoop"]
+__all__ = ["LatticeWalk"]
 
 
-class RoundLoop(ActiveLearningRounds):
-    """Algorithm 1 in a simulator: an agent walks the house's lattice for T steps a round.
+class LatticeWalk:
+    """An agent (``config.agent``) walking ``env``'s lattice, one frame a step.
 
     Args:
         config: the run's configuration.
-        env: the adaptation house's environment.
+        env: the adaptation house's environment (closed by whoever opened it).
         where: the house in words, for figures (default ``house N``).
-        detector, eval_frames, eval_truths, out, oracle, progress: as
-            :class:`ActiveLearningRounds` takes them (the default oracle is the environment's
-            ground truth at the frame's state).
     """
 
-    def __init__(self, config: RunConfig, env: Environment, detector: Detector,
-                 eval_frames: np.ndarray, eval_truths: list[GroundTruth], out: Path, *,
-                 oracle: Callable[[list[int]], list[GroundTruth]] | None = None,
-                 progress: Callable[[str], None] = print, where: str | None = None) -> None:
-        super().__init__(config, detector, eval_frames, eval_truths, out, oracle=oracle,
-                         progress=progress)
+    def __init__(self, config: RunConfig, env: Environment, where: str | None = None) -> None:
+        self.config = config
         self.env = env
-        self._where = where or f"house {config.house}"
-        # Frames on disk, never all in memory (a paper-budget run collects ~4,000 of 640 px).
-        self.buffer = CollectionBuffer(frames=FrameStore(self.out / "frames"))
+        self.where = where or f"house {config.house}"
+        self.agent_name = config.agent
         self.visited = np.zeros((env.lattice.height, env.lattice.width), bool)
         self.trajectory: list[int] = []
         self._state = 0
         self._discrepancy_kwargs = paper_thresholds(env.camera.width)
+        self.shared: Shared | None = None
+        self.agent = None
+
+    def make_buffer(self, run_dir: RunDir) -> CollectionBuffer:
+        # Frames on disk, never all in memory (a paper-budget run collects ~4,000 of 640 px).
+        return CollectionBuffer(frames=FrameStore(run_dir.frames))
+
+    def bind(self, shared: Shared) -> None:
+        self.shared = shared
+        config, env = self.config, self.env
         ctx = AgentContext(lattice=env.lattice, camera=env.camera, visited=self.visited,
-                           buffer_states=self._unannotated_states, feedback=self._feedback,
+                           buffer_states=shared.unannotated_states,
+                           feedback=lambda: shared.scores(shared.unannotated()),
                            rng=np.random.default_rng([config.seed, 0xA6E]))
-        agent_cls = AGENTS[config.agent]
         kwargs = ({"candidates": config.candidates, "kappa": config.kappa,
                    "n_estimators": config.forest_trees, "surrogate": config.surrogate}
                   if config.agent == "adaptive" else {})
-        self.agent = agent_cls(ctx, **kwargs)
+        self.agent = AGENTS[config.agent](ctx, **kwargs)
 
-    def _begin(self) -> None:
-        self.buffer.frames.clear()
+    @property
+    def _shared(self) -> Shared:
+        if self.shared is None:
+            raise RuntimeError("LatticeWalk.bind was not called")
+        return self.shared
+
+    def begin(self) -> None:
+        self._shared.buffer.frames.clear()
         self._state = self.env.reset(seed=self.config.seed).state
 
-    def _scoring_context(self) -> ScoringContext:
-        return ScoringContext(lattice=self.env.lattice, camera=self.env.camera,
-                              states=self.buffer.states, predictions=self.buffer.predictions,
-                              rng=self.rng, discrepancy_kwargs=self._discrepancy_kwargs)
-
-    def _ground_truth(self, frames: list[int]) -> list[GroundTruth]:
-        here = self.env.state  # the Oracle score asks mid-walk too
-        out = []
-        for f in frames:
-            self.env.teleport(self.buffer.states[f])
-            out.append(self.env.ground_truth())
-        self.env.teleport(here)
-        return out
-
-    def _frame_record(self, frame: int) -> dict:
-        return {"state": list(self.env.lattice.state(self.buffer.states[frame]))}
-
-    def _steps_done(self, round_index: int) -> int:
-        return round_index * self.config.steps
-
-    def _after_retrain(self) -> None:
-        self.agent.on_retrain()
-
-    def _collect(self, round_index: int) -> None:
+    def collect(self, round_index: int) -> None:
         from tqdm.auto import tqdm
 
-        lattice = self.env.lattice
+        shared, lattice = self._shared, self.env.lattice
         state = self._state
         for _ in tqdm(range(self.config.steps), desc=f"round {round_index} collect",
                       leave=False, mininterval=1.0):
@@ -97,20 +82,41 @@ class RoundLoop(ActiveLearningRounds):
             i, j, _, _ = lattice.state(state)
             self.visited[i, j] = True
             self.trajectory.append(state)
-            pred = self.detector.predict([obs.rgb])[0]
-            self.buffer.add(obs.rgb, state, pred)
+            pred = shared.detector.predict([obs.rgb])[0]
+            shared.buffer.add(obs.rgb, state, pred)
         self._state = state
 
-    def _write_records(self) -> None:
-        super()._write_records()
-        write_json(self.out / "trajectory.json", {"states": self.trajectory})
+    def scoring_context(self) -> ScoringContext:
+        shared = self._shared
+        return ScoringContext(lattice=self.env.lattice, camera=self.env.camera,
+                              states=shared.buffer.states,
+                              predictions=shared.buffer.predictions, rng=shared.rng,
+                              discrepancy_kwargs=self._discrepancy_kwargs)
 
-    def _checkpoint_extra(self) -> dict:
+    def ground_truth(self, frames: list[int]) -> list[GroundTruth]:
+        here = self.env.state  # the Oracle score asks mid-walk too
+        out = []
+        for f in frames:
+            self.env.teleport(self._shared.buffer.states[f])
+            out.append(self.env.ground_truth())
+        self.env.teleport(here)
+        return out
+
+    def frame_record(self, frame: int) -> dict:
+        return {"state": list(self.env.lattice.state(self._shared.buffer.states[frame]))}
+
+    def steps_done(self, round_index: int) -> int:
+        return round_index * self.config.steps
+
+    def after_retrain(self) -> None:
+        self.agent.on_retrain()
+
+    def state(self) -> dict:
         return {"env_state": self._state, "trajectory": self.trajectory,
                 "visited": np.flatnonzero(self.visited).tolist(),
                 "agent": self.agent.state_dict()}
 
-    def _extra_problem(self, state: dict) -> str | None:
+    def state_problem(self, state: dict) -> str | None:
         n_states = self.env.lattice.n_states
         n_cells = self.visited.size
 
@@ -132,32 +138,31 @@ class RoundLoop(ActiveLearningRounds):
             return "its agent state is not a mapping"
         return None
 
-    def _restore_buffer(self, state: dict) -> None:
+    def restore_buffer(self, state: dict) -> None:
+        buffer = self._shared.buffer
         states = [int(s) for s in state["buffer_states"]]
-        if self.buffer.adopt(states):  # the frames the interrupted attempt wrote
+        if buffer.adopt(states):  # the frames the interrupted attempt wrote
             return
-        self.buffer.frames.clear()
+        buffer.frames.clear()
         for s in states:  # else rendered again: a simulator's view is its state
             obs = self.env.teleport(s)
-            self.buffer.add(obs.rgb, obs.state, Detections.empty())
+            buffer.add(obs.rgb, obs.state, Detections.empty())
 
-    def _restore_extra(self, state: dict) -> None:
+    def restore(self, state: dict) -> None:
         self.trajectory = [int(s) for s in state["trajectory"]]
         self.visited.flat[np.asarray(state["visited"], np.int64)] = True
         self.agent.load_state_dict(state["agent"])
         self.agent.on_retrain()
         self._state = self.env.teleport(int(state["env_state"])).state
 
-    # ------------------------------------------------------------------ figures
+    def write_records(self, run_dir: RunDir) -> None:
+        write_json(run_dir.trajectory_file, {"states": self.trajectory})
 
-    @property
-    def where(self) -> str:
-        return self._where
-
-    def draw_map(self, plt):
+    def draw_map(self, plt, annotated: Iterable[int]):
         """The house's lattice with the walked trajectory, the last UCB heatmap (the
         Adaptive agent) and the annotated frames (``house_map.png``)."""
         lattice = self.env.lattice
+        annotated = list(annotated)
         fig, ax = plt.subplots(figsize=(6, 6 * lattice.height / max(lattice.width, 1) + 0.5))
         ax.imshow(~lattice.reachable, cmap="Greys", alpha=0.6, origin="lower")
         ucb = getattr(self.agent, "last_ucb", None)
@@ -169,8 +174,9 @@ class RoundLoop(ActiveLearningRounds):
             cells = lattice.states_of(np.asarray(self.trajectory))
             ax.plot(cells[:, 1], cells[:, 0], color="tab:red", lw=1, alpha=0.8,
                     label="trajectory")
-        if self.annotated:
-            sel = lattice.states_of(np.asarray([self.buffer.states[f] for f in self.annotated]))
+        if annotated:
+            states = self._shared.buffer.states
+            sel = lattice.states_of(np.asarray([states[f] for f in annotated]))
             ax.scatter(sel[:, 1], sel[:, 0], marker="*", s=80, color="gold", edgecolor="k",
                        zorder=3, label="annotated frames")
         ax.set_xlabel("j (x, 25 cm cells)")

@@ -1,5 +1,8 @@
-"""The run directory: every file is written atomically (temporary file, fsync, rename), so an
-interrupted run never leaves a half-written file behind."""
+"""Files eal writes and reads: written atomically (temporary file, fsync, rename), so an
+interrupted run never leaves a half-written file behind; read with limits (regular files
+only, a size and nesting cap), since a file may come from anyone; CSV and Markdown text that
+a spreadsheet or a viewer cannot turn into something else. The run folder's layout is
+:mod:`eal.run_dir`'s."""
 
 from __future__ import annotations
 
@@ -14,11 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOCK_NAME", "RunFolder", "atomic_write_bytes", "csv_text", "csv_value",
-           "markdown_text", "read_json", "round_weights", "write_csv", "write_json"]
-
-LOCK_NAME = ".lock"
-"""The file a run holds locked while it writes its folder."""
+__all__ = ["atomic_write_bytes", "csv_text", "csv_value", "markdown_text", "read_json",
+           "write_csv", "write_json"]
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -35,14 +35,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def round_weights(run_dir: Path, r: int, retrained: bool = False) -> Path:
-    """Round ``r``'s weights in a run folder (an eal ``.safetensors``): the detector the
-    loop used after the round (adapted), or with ``retrained`` the retrain's own output
-    (written only when adaptation changed it)."""
-    suffix = "-retrained" if retrained else ""
-    return Path(run_dir) / "weights" / f"round_{r:02d}{suffix}.safetensors"
 
 
 def markdown_text(value: Any) -> str:
@@ -136,82 +128,3 @@ def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     for row in rows:
         writer.writerow({k: csv_text(_plain(v)) for k, v in row.items()})
     atomic_write_bytes(path, buf.getvalue().encode())
-
-
-class RunFolder:
-    """Exclusive ownership of a run folder while a run writes it (a context manager).
-
-    The lock is an OS file lock on ``FOLDER/.lock`` (``flock``; ``msvcrt`` on Windows), so it
-    is released when the process ends, however it ends: a killed run never leaves a stale
-    lock, and a second run on the same folder is refused instead of mixing the two runs'
-    files.
-    """
-
-    def __init__(self, folder: Path) -> None:
-        self.folder = Path(folder)
-        self._fh = None
-
-    def __enter__(self) -> RunFolder:
-        from eal.errors import InputError
-
-        if self.folder.is_symlink():
-            # A run empties and rewrites its folder: never another folder a link points to.
-            raise InputError(f"run folder {str(self.folder)!r} is a symbolic link; eal does "
-                             f"not follow links into the folders it owns (give the real path)")
-        if self.folder.exists() and not self.folder.is_dir():
-            raise InputError(f"run folder {str(self.folder)!r} is a file, not a folder")
-        self.folder.mkdir(parents=True, exist_ok=True)
-        lock = self.folder / LOCK_NAME
-        try:
-            # Never through a link (O_NOFOLLOW), never truncated before it is ours.
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
-        except OSError as err:
-            raise InputError(f"run folder {str(self.folder)!r}: its {LOCK_NAME} cannot be "
-                             f"opened as a plain file ({err.strerror}; a link is refused)") \
-                from None
-        fh = os.fdopen(fd, "r+")  # held open (locked) until __exit__
-        try:
-            _lock(fh)
-        except OSError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
-            fh.close()
-            raise InputError(f"run folder {str(self.folder)!r} is in use by another run "
-                             f"({holder}); wait for it to finish or use another --out") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"pid {os.getpid()}\n")
-        fh.flush()
-        self._fh = fh
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._fh is not None:
-            self._fh.close()  # closing releases the lock
-            self._fh = None
-
-    def leftovers(self) -> list[Path]:
-        """What the folder holds besides the lock."""
-        return sorted(p for p in self.folder.iterdir() if p.name != LOCK_NAME)
-
-    def clear(self) -> None:
-        """Removes everything but the lock (a fresh run with ``overwrite``)."""
-        import shutil
-
-        for path in self.leftovers():
-            if path.is_dir() and not path.is_symlink():
-                shutil.rmtree(path)
-            else:
-                path.unlink()
-
-
-def _lock(fh) -> None:
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - Windows
-        import msvcrt
-
-        fh.seek(0)
-        msvcrt.locking(fh.fileno(), msvcrt.LK_NBLCK, 1)
-        return
-    fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
