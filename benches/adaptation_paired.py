@@ -6,8 +6,9 @@ paper's protocol (its ``eal repeat`` table), compared at round 1 and at the last
 
 RECIPE_RUNS_CSV is the ``runs.csv`` of ``eal report`` on the recipe's runs;
 PROTOCOL_REPEAT_CSV the ``repeat.csv`` of ``eal repeat`` on the protocol's two executions
-(docs/results-cpu/rerun/repeat/repeat.csv). Each recipe run is compared with both executions
-of its configuration (two pairs a configuration and round).
+(docs/results-cpu/rerun/repeat/repeat.csv), each recipe run compared with both executions of
+its configuration (two pairs a configuration and round), or the ``runs.csv`` of one
+execution (docs/results-cpu/agents-rerun/runs.csv: one pair).
 """
 
 from __future__ import annotations
@@ -27,8 +28,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
-    protocol = {(r["method"], int(r["house"]), int(r["seed"])): r
-                for r in csv.DictReader(args.protocol.open())}
+    rows = list(csv.DictReader(args.protocol.open()))
+    if rows and "round" in rows[0]:  # a runs.csv: one execution, a row a run and round
+        protocol: dict[tuple, dict] = {}
+        for r in rows:
+            key = (r["method"], int(r["house"]), int(r["seed"]))
+            protocol.setdefault(key, {})[f"map50_round{int(r['round'])}_a"] = r["map50"]
+        executions = ("a",)
+    else:
+        protocol = {(r["method"], int(r["house"]), int(r["seed"])): r for r in rows}
+        executions = ("a", "b")
     recipe: dict[tuple, dict[int, float]] = {}
     for r in csv.DictReader(args.recipe.open()):
         key = (r["method"], int(r["house"]), int(r["seed"]))
@@ -40,7 +49,7 @@ def main() -> None:
         if base is None or last not in by_round:
             continue
         for k in (1, last):
-            for execution in ("a", "b"):
+            for execution in executions:
                 pairs.append({"method": key[0], "house": key[1], "seed": key[2], "round": k,
                               "execution": execution, "recipe": by_round[k],
                               "protocol": float(base[f"map50_round{k}_{execution}"])})

@@ -11,13 +11,18 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 import time
-from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
 import eal
+
+# The plain-Python discrepancy the tests check the kernel against: one reference for both.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from reference import discrepancy as reference_discrepancy
 
 
 def median_time(fn: Callable[[], object], repeat: int) -> float:
@@ -149,21 +154,8 @@ def bench_planner(results: dict, quick: bool) -> None:
 
 
 def python_pair(ba, ca, bb, cb, ra, rb, min_size=24.0, border=16.0):
-    def restrict(boxes, classes, r):
-        n, k = Counter(), Counter()
-        for (x0, y0, x1, y1), c in zip(boxes, classes, strict=True):
-            cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-            if r[0] <= cx <= r[2] and r[1] <= cy <= r[3]:
-                n[c] += 1
-                if min(x1 - x0, y1 - y0) < min_size or min(
-                        x0 - r[0], r[2] - x1, y0 - r[1], r[3] - y1) < border:
-                    k[c] += 1
-        return n, k
-
-    na, ka = restrict(ba, ca, ra)
-    nb, kb = restrict(bb, cb, rb)
-    return sum(max(0, na[c] - nb[c] - ka[c]) if na[c] >= nb[c] else max(0, nb[c] - na[c] - kb[c])
-               for c in set(na) | set(nb))
+    """The plain-Python discrepancy, at the paper's thresholds."""
+    return reference_discrepancy(ba, ca, bb, cb, ra, rb, min_size, border)
 
 
 def bench_discrepancy(results: dict, quick: bool) -> None:

@@ -155,3 +155,31 @@ def ccms(classes, scores, features, offsets, min_score=0.05):
             else:
                 out[i, j] = 0.5 * (directed(a, b) + directed(b, a))
     return out
+
+
+def count_score(predictions):
+    """Count: the number of boxes of each frame."""
+    return [float(len(boxes)) for boxes, _ in predictions]
+
+
+def entropy_score(predictions):
+    """Entropy: the sum over a frame's boxes of the Shannon entropy (nats) of each box's
+    class-probability vector, normalised to sum 1 (an all-zero vector counts 0)."""
+    out = []
+    for _, probs in predictions:
+        total = 0.0
+        for row in probs:
+            row = [max(0.0, float(p)) for p in row]
+            s = sum(row)
+            if s <= 0:
+                continue
+            total -= sum(p / s * math.log(p / s) for p in row if p > 0)
+        out.append(total)
+    return out
+
+
+def oracle_score(truth_classes, class_ap):
+    """Oracle: the sum over a frame's ground-truth objects of 1 - AP of their class (NaN AP
+    counts 0)."""
+    gap = [1.0 - (0.0 if a != a else a) for a in class_ap]
+    return [float(sum(gap[c] for c in classes)) for classes in truth_classes]

@@ -25,8 +25,9 @@ def _modules() -> dict[str, Path | None]:
     return mods
 
 
-def import_graph() -> dict[str, set[str]]:
-    """eal module -> the eal modules it imports anywhere (but under ``TYPE_CHECKING``)."""
+def import_graph(typing: bool = False) -> dict[str, set[str]]:
+    """eal module -> the eal modules it imports anywhere (with ``typing``, under
+    ``TYPE_CHECKING`` too)."""
     mods = _modules()
 
     def owner(name: str) -> str:
@@ -42,7 +43,7 @@ def import_graph() -> dict[str, set[str]]:
         typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
                        and "TYPE_CHECKING" in ast.unparse(node.test) for n in ast.walk(node)}
         for node in ast.walk(tree):
-            if id(node) in typing_only:
+            if id(node) in typing_only and not typing:
                 continue
             targets = []
             if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -91,6 +92,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 def test_no_import_circle():
     graph = import_graph()
     assert cycles(graph) == []
+    assert cycles(import_graph(typing=True)) == []  # type-only imports make no circle either
     # The checker sees a circle when there is one.
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == [["a", "b", "c"]]
 
@@ -185,3 +187,45 @@ def test_a_new_backend_is_one_registered_class(tmp_path, monkeypatch):
     assert calls == ["detector", "eval", "collector", ("rounds", "the toy scene"), "close"]
     saved = json.loads((tmp_path / "run" / "config.json").read_text())
     assert saved["suite"] == "toy-suite-v0" and saved["initial_detector"] == {"source": "toy"}
+
+
+DATA_TABLES = {"eal.envs.house.catalog"}
+"""Modules that are tables of data (the house catalogue's objects), not code."""
+
+
+def test_no_module_over_400_lines_and_each_says_what_it_holds():
+    long = {}
+    for module, path in _modules().items():
+        if path is None:
+            continue
+        text = path.read_text()
+        tree = ast.parse(text)
+        assert ast.get_docstring(tree), f"{module} has no docstring saying what it holds"
+        if module not in DATA_TABLES and len(text.splitlines()) > 400:
+            long[module] = len(text.splitlines())
+    assert not long, long
+
+
+def test_the_cli_offers_exactly_the_scores_and_agents_there_are():
+    import argparse
+
+    from eal.agents import AGENTS
+    from eal.cli import main
+    from eal.scoring import SCORES
+
+    seen = {}
+    real = argparse.ArgumentParser.parse_args
+
+    def spy(self, args=None, namespace=None):
+        for action in self._subparsers._group_actions[0].choices["run"]._actions:
+            if action.dest in ("score", "agent"):
+                seen[action.dest] = set(action.choices)
+        raise SystemExit(0)
+
+    argparse.ArgumentParser.parse_args = spy
+    try:
+        with pytest.raises(SystemExit):
+            main(["run"])
+    finally:
+        argparse.ArgumentParser.parse_args = real
+    assert seen == {"score": set(SCORES), "agent": set(AGENTS)}

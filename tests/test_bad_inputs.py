@@ -169,7 +169,6 @@ def test_bad_config_values_are_refused_at_load_naming_them(tmp_path, data, key, 
 
 CLI = [
     (["run", "--preset", "huge"], "huge"),
-    (["run", "--score", "magic"], "magic"),
     (["sweep", "--config", "/no/sweep.toml", "--out", "x"], "/no/sweep.toml"),
     (["report", "/no/folder"], "/no/folder"),
     (["sweep", "--config", SWEEP_CPU, "--out", "never", "--seeds", "9"], "[9]"),
@@ -215,6 +214,17 @@ def test_cli_bad_input_prints_eal_error_and_exits_2(argv, value, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("eal: error:") and value in err, err
+
+
+@pytest.mark.parametrize("argv", [["run", "--score", "magic"], ["run", "--agent", "magic"]])
+def test_cli_refuses_an_unknown_score_or_agent_listing_the_choices(argv, capsys):
+    from eal.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert ("invalid choice: 'magic'" in err and "discrepancy" in err) or "frontier" in err, err
 
 
 @pytest.mark.parametrize("data", [

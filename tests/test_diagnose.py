@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 import eal
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
-from eal.experiments.diagnose import frame_errors, selection_diagnostics, spearman
+from eal.experiments.diagnose import selection_diagnostics
+from eal.experiments.score_study import frame_errors, spearman
 
 
 def _write(path, data):

@@ -80,7 +80,9 @@ def _project(env, point):
     z = d @ forward
     if z <= 0.05:
         return None
-    f = env.camera.fx
+    # The focal length from the house camera's documented 90 degree field of view, not from
+    # eal's Camera (which this test checks the renderer against).
+    f = env.camera.width / 2 / math.tan(math.radians(90) / 2)
     return (env.camera.width / 2 + f * (d @ right) / z, env.camera.height / 2 - f * (d @ up) / z)
 
 
@@ -256,3 +258,30 @@ def test_thor_house_file(tmp_path):
         load_house(path, 2)
     with pytest.raises(eal.InputError, match="does not exist"):
         load_house(tmp_path / "missing.jsonl.gz", 0)
+
+
+def test_the_overlap_camera_matches_independent_pinhole_geometry():
+    """eal.overlap's regions against a pinhole camera written here: after a turn by t, the
+    pixels the two views share are those whose ray is within the other view's field of
+    view; after a step forward, a point at the region's edge at the assumed depth stays in
+    view."""
+    from eal.actions import Action
+    from eal.overlap import Camera, action_regions
+
+    for width, fov in ((640, 90.0), (320, 90.0), (400, 60.0)):
+        cam = Camera(width, width, fov, fov)
+        f = width / 2 / math.tan(math.radians(fov) / 2)
+        for action, turn in ((Action.ROTATE_RIGHT, 45.0), (Action.ROTATE_LEFT, -45.0)):
+            regions = action_regions(action, cam, rotate_deg=45.0)
+            if abs(turn) >= fov:
+                assert regions is None
+                continue
+            a, b = regions
+            # Frame A keeps the pixels whose ray, turned by -t, is still inside B's view.
+            edge = width / 2 + f * math.tan(math.radians(fov / 2 - abs(turn)))
+            if turn > 0:  # turning right: A's right part, B's left part
+                assert a[0] == pytest.approx(width - edge, abs=1.0) and a[2] == width
+                assert b[0] == 0 and b[2] == pytest.approx(edge, abs=1.0)
+            else:
+                assert a[0] == 0 and a[2] == pytest.approx(edge, abs=1.0)
+                assert b[0] == pytest.approx(width - edge, abs=1.0) and b[2] == width

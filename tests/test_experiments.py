@@ -16,7 +16,8 @@ from eal.experiments import (
     probability_of_improvement,
     stratified_bootstrap_ci,
 )
-from eal.experiments.report import find_runs, make_report
+from eal.experiments.report import make_report
+from eal.experiments.runs import find_runs
 
 
 @settings(max_examples=80, deadline=None)
@@ -221,7 +222,7 @@ def test_repeat_rejects_folders_it_cannot_pair(tmp_path):
 
 def test_a_reports_runs_table_stands_in_for_its_run_folders(tmp_path):
     from eal.experiments.repeat import make_repeat_report
-    from eal.experiments.report import RUNS_TABLE
+    from eal.experiments.runs import RUNS_TABLE
 
     for score, final in (("discrepancy", 0.5), ("random", 0.3)):
         for seed in (0, 1):
@@ -282,7 +283,7 @@ def test_a_broken_runs_table_is_an_input_error(tmp_path):
 
 
 def test_a_runs_empty_metric_reads_as_zero(tmp_path):
-    from eal.experiments.report import RunRecord
+    from eal.experiments.runs import RunRecord
 
     run = RunRecord(tmp_path, "random / adaptive", "yolov5nu", 1000, 0,
                     [{"map50": 0.25, "f1_annot": None}, {"map50": float("nan"), "f1_annot": 0.5}])

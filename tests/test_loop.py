@@ -212,7 +212,10 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
     assert card["retrained_weights"] is None  # alpha 1: the retrained weights are the adapted
     saved = json.loads((out / "config.json").read_text())
     assert saved["score"] == "entropy" and saved["detector"]["image_size"] == 160
-    assert main(["run", "--config", str(path), "--out", str(out), "--agent", "nope"]) == 2
+    with pytest.raises(SystemExit) as refused:  # argparse: not one of the agents
+        main(["run", "--config", str(path), "--out", str(out), "--agent", "nope"])
+    assert refused.value.code == 2
+    assert main(["run", "--config", str(path), "--out", str(out), "--set", "agent=nope"]) == 2
 
     # eal diagnose on the real run: its buffer re-rendered, every score ranked against the
     # frames' real errors, one row per score and setting.
@@ -234,7 +237,6 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
         (["run", "--preset", "huge"], "unknown preset"),
         (["run", "--resume", "/nonexistent/run"], "holds no run"),
         (["run", "--config", "/nonexistent.toml"], "does not exist"),
-        (["run", "--score", "magic"], "score must be one of"),
         (["report", "/nonexistent/dir"], "is neither a folder of runs nor a runs.csv"),
         (["sweep", "--config", "/nonexistent.toml", "--out", "/tmp/x"], "does not exist"),
     ],

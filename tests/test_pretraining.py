@@ -196,7 +196,7 @@ def test_the_shipped_weights_are_the_quick_presets_and_detect(cache, tmp_path):
 
     assert PRESETS["quick"].detector == QUICK_DETECTOR
     key = QUICK_DETECTOR.key(suite_class_names(), pretraining._dataset_for(
-        QUICK_DETECTOR).cache_key)
+        QUICK_DETECTOR).key)
     weights, why = pretraining.find_shipped(key)
     assert weights is not None, why
     assert weights.stat().st_size < 10 * 2**20

@@ -147,3 +147,91 @@ def test_frontier_arrives_facing_the_unseen_space():
     i, j, yaw, _ = lattice.state(state)
     assert j == 4 and not agent.seen[i, j]  # a frontier cell ...
     assert yaw in (1, 2, 3)  # ... reached turned towards +j, the unseen side (yaw 2 is +j)
+
+
+# -- One test a score, against tests/reference.py ----------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+import reference  # noqa: E402
+
+
+@st.composite
+def _frames(draw, n_classes=4):
+    """Up to 3 frames (the test lattice's cells) of up to 5 boxes, each with a
+    class-probability row (some all zero)."""
+    frames = []
+    for _ in range(draw(st.integers(1, 3))):
+        n = draw(st.integers(0, 5))
+        probs = [draw(st.lists(st.floats(0, 1), min_size=n_classes, max_size=n_classes))
+                 for _ in range(n)]
+        frames.append((APPLE * n, probs))
+    return frames
+
+
+def _detections(frames, n_classes=4):
+    return [Detections(np.asarray(b, float).reshape(-1, 4), np.zeros(len(b), np.int64),
+                       np.full(len(b), 0.9), np.asarray(p, float).reshape(-1, n_classes))
+            for b, p in frames]
+
+
+@settings(max_examples=60, deadline=None)
+@given(_frames())
+def test_count_is_the_number_of_boxes(frames):
+    np.testing.assert_array_equal(score("count", _ctx(_detections(frames))),
+                                  reference.count_score(frames))
+
+
+@settings(max_examples=60, deadline=None)
+@given(_frames())
+def test_entropy_sums_each_boxs_class_entropy(frames):
+    np.testing.assert_allclose(score("entropy", _ctx(_detections(frames))),
+                               reference.entropy_score(frames), atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 3), max_size=5), min_size=1, max_size=3),
+       st.lists(st.one_of(st.floats(0, 1), st.just(float("nan"))), min_size=4, max_size=4))
+def test_oracle_sums_one_minus_ap_over_the_true_objects(truth_classes, class_ap):
+    truths = [GroundTruth(np.zeros((len(c), 4), np.float32), np.asarray(c, np.int64))
+              for c in truth_classes]
+    preds = [Detections.empty() for _ in truth_classes]
+    values = score("oracle", _ctx(preds, truths=truths, class_ap=np.asarray(class_ap)))
+    np.testing.assert_allclose(values, reference.oracle_score(truth_classes, class_ap))
+
+
+def test_random_is_the_runs_generator_in_buffer_order():
+    preds = [Detections.empty() for _ in range(3)]
+    np.testing.assert_array_equal(score("random", _ctx(preds)),
+                                  np.random.default_rng(0).random(3))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.integers(0, 600), st.integers(0, 600),
+                                   st.integers(8, 80), st.integers(0, 2)), max_size=4),
+                min_size=2, max_size=3))
+def test_discrepancy_of_consecutive_frames_matches_the_reference(frames):
+    """Frames one lattice step apart: each pair's value is the reference's discrepancy in the
+    pair's overlap regions (at the scores' thresholds), each frame's the mean of its pairs."""
+    from eal.consistency import neighbour_pairs
+    from eal.overlap import action_regions
+
+    preds = [Detections(np.asarray([[x, y, x + s, y + s] for x, y, s, _ in f], float)
+                        .reshape(-1, 4), np.asarray([c for *_, c in f], np.int64),
+                        np.full(len(f), 0.9), np.full((len(f), 4), 0.25)) for f in frames]
+    ctx = _ctx(preds)
+    values = score("discrepancy", ctx)
+    pairs, actions = neighbour_pairs(ctx.lattice, ctx.states)
+    per_frame: list[list[int]] = [[] for _ in frames]
+    for (a, b), action in zip(pairs.tolist(), actions.tolist(), strict=True):
+        regions = action_regions(int(action), ctx.camera)
+        if regions is None:
+            continue
+        value = reference.discrepancy(preds[a].boxes.tolist(), preds[a].classes.tolist(),
+                                      preds[b].boxes.tolist(), preds[b].classes.tolist(),
+                                      regions[0], regions[1], 24.0, 16.0)
+        per_frame[a].append(value)
+        per_frame[b].append(value)
+    expected = [float(np.mean(v)) if v else 0.0 for v in per_frame]
+    np.testing.assert_allclose(values, expected)

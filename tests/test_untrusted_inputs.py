@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import eal
-from eal.experiments.report import find_runs, make_report
+from eal.experiments.report import make_report
+from eal.experiments.runs import find_runs
 
 
 def _run(root, name, score="random", house=1000, seed=0, final=0.5, model="yolov5nu.yaml"):

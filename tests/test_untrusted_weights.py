@@ -20,13 +20,14 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("ultralytics")
 pytest.importorskip("safetensors")
 
+from eal.detector import architecture as A  # noqa: E402
 from eal.detector import weights as W  # noqa: E402
 
 SHIPPED = Path(eal.__file__).parent / "weights" / "quick-yolov5nu-320.safetensors"
 
 
 def _evil_architecture(marker: Path) -> dict:
-    arch = W.package_architecture("yolov5nu.yaml")
+    arch = A.package_architecture("yolov5nu.yaml")
     arch["activation"] = f"__import__('os').system('touch {marker}') or nn.SiLU()"
     return arch
 
@@ -148,10 +149,10 @@ def test_a_pretraining_resume_reads_no_pickle(crafted, tmp_path):
     folder = tmp_path / "train" / "t"
     (folder / "weights").mkdir(parents=True)
     (folder / "weights" / "last.pt").write_bytes(files["system"].read_bytes())  # ignored
-    assert read_resume(folder, W.package_architecture("yolov5nu.yaml"), ["a"]) is None
+    assert read_resume(folder, A.package_architecture("yolov5nu.yaml"), ["a"]) is None
     (folder / "weights" / RESUME).write_bytes(files["system"].read_bytes())
     with pytest.raises(eal.InputError, match="safetensors"):
-        read_resume(folder, W.package_architecture("yolov5nu.yaml"), ["a"])
+        read_resume(folder, A.package_architecture("yolov5nu.yaml"), ["a"])
     assert not marker.exists()
 
 
@@ -167,12 +168,12 @@ def test_a_pretraining_resume_reads_no_pickle(crafted, tmp_path):
     ({"nc": True}, "positive integer"),
 ])
 def test_architectures_that_would_run_code_are_refused(change, message):
-    arch = {**W.package_architecture("yolov5nu.yaml"), **change}
+    arch = {**A.package_architecture("yolov5nu.yaml"), **change}
     if message is None:
-        W.check_architecture(arch)
+        A.check_architecture(arch)
     else:
         with pytest.raises(eal.InputError, match=message):
-            W.check_architecture(arch)
+            A.check_architecture(arch)
 
 
 def test_a_weights_file_with_a_crafted_architecture_is_refused(tmp_path):
@@ -209,7 +210,7 @@ def test_a_local_model_yaml_is_checked(tmp_path):
         DetectorConfig(model=str(evil)).check_model()
     assert not marker.exists()
     plain = tmp_path / "plain.yaml"
-    plain.write_text(yaml.safe_dump(W.package_architecture("yolov5nu.yaml")))
+    plain.write_text(yaml.safe_dump(A.package_architecture("yolov5nu.yaml")))
     DetectorConfig(model=str(plain)).check_model()
     # A yaml in the working directory never shadows ultralytics' own.
     shadow = tmp_path / "yolov5nu.yaml"
@@ -217,7 +218,7 @@ def test_a_local_model_yaml_is_checked(tmp_path):
     cwd = os.getcwd()
     try:
         os.chdir(tmp_path)
-        assert W.package_architecture("yolov5nu.yaml").get("activation") is None
+        assert A.package_architecture("yolov5nu.yaml").get("activation") is None
     finally:
         os.chdir(cwd)
 

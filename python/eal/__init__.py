@@ -22,6 +22,7 @@ from eal._eal import (
 from eal._eal import __version__ as __version__
 from eal.actions import Action
 from eal.errors import EalError, InputError, PlanningError
+from eal.run_dir import RunDir, method_of
 
 __all__ = [
     "Action",
@@ -31,11 +32,13 @@ __all__ = [
     "Lattice",
     "Plan",
     "PlanningError",
+    "RunDir",
     "__version__",
     "ccms",
     "discrepancy",
     "discrepancy_batch",
     "kmedoids",
+    "method_of",
     "plan",
     "pretrain",
     "run_experiment",

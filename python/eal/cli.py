@@ -232,8 +232,11 @@ def main(argv: list[str] | None = None) -> int:
                         "--env replay) or thor (the default with --env thor)")
     p.add_argument("--config", default=None, help="a .json or .toml file of settings")
     p.add_argument("--score", default=None,
-                   help="discrepancy, count, entropy, random or oracle")
-    p.add_argument("--agent", default=None, help="adaptive, frontier, sweep or random")
+                   choices=["discrepancy", "count", "entropy", "random", "oracle"],
+                   help="the frame score (default: the preset's, discrepancy)")
+    p.add_argument("--agent", default=None, choices=["adaptive", "frontier", "sweep", "random"],
+                   help="the navigation agent (with --env replay: adaptive or random "
+                        "trajectory choice)")
     p.add_argument("--env", default=None, choices=list(backend_names()),
                    help="house: the embedded MuJoCo houses (default); thor: AI2-THOR on a "
                         "ProcTHOR file (docs/thor.md); replay: recorded trajectories")

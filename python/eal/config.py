@@ -14,7 +14,7 @@ except ImportError:  # pragma: no cover - Python 3.10: the same parser as a pack
     import tomli as tomllib
 
 from eal.agents import AGENTS
-from eal.backends import backend_names
+from eal.backends.registry import backend_names
 from eal.detector import DetectorConfig
 from eal.errors import InputError
 from eal.scoring import SCORES
@@ -110,6 +110,7 @@ class RunConfig:
         if (isinstance(self.kappa, bool) or not isinstance(self.kappa, int | float)
                 or not math.isfinite(self.kappa) or self.kappa < 0):
             raise InputError(f"config: kappa must be a finite number >= 0, got {self.kappa!r}")
+        # The registry's names (a leaf module): a configuration does not import the backends.
         if self.env not in backend_names():
             raise InputError(f"config: env must be one of {list(backend_names())}, got "
                              f"{self.env!r}")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -30,7 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from eal.detector import Detector, DetectorConfig, cache_dir, file_sha256, write_yolo_dataset
+from eal.detector import (
+    Detector,
+    DetectorConfig,
+    PretrainingSet,
+    cache_dir,
+    file_sha256,
+    write_yolo_dataset,
+)
 from eal.detector.weights import SUFFIX
 from eal.envs.suite import (
     ADAPTATION_HOUSES,
@@ -43,6 +49,7 @@ from eal.envs.suite import (
 )
 from eal.errors import InputError
 from eal.files import read_json, write_json
+from eal.machine import machine_info
 
 __all__ = [
     "CARD_FORMAT",
@@ -69,14 +76,15 @@ SHIPPED_DIR = Path(__file__).parent / "weights"
 def frames_dataset(key: str, houses: Sequence[int], open_env: Callable[[int], Any],
                    class_names: Sequence[str], frames_per_house: int, seed: int = 0,
                    min_objects: int = 0, progress: Callable[[str], None] | None = None
-                   ) -> Callable[[Path], Path]:
-    """A function writing a pretraining set into a folder and returning its ``data.yaml``:
+                   ) -> PretrainingSet:
+    """A pretraining set named ``key`` that writes itself into a folder and returns its
+    ``data.yaml``:
     ``frames_per_house`` random reachable frames of each house with their labels; a frame
     with fewer than ``min_objects`` labelled objects is redrawn, up to 20 times. Frames are
     written house by house (never all held in memory); a folder whose ``complete.json``
     holds ``key`` is reused. Any backend's houses: ``open_env(house)`` opens one as a
     context manager (an :class:`eal.envs.Environment`), and its draws are seeded by
-    ``(seed, house)``. Its ``cache_key`` attribute is ``key``."""
+    ``(seed, house)``."""
     houses = [int(h) for h in houses]
 
     def make(root: Path) -> Path:
@@ -110,16 +118,15 @@ def frames_dataset(key: str, houses: Sequence[int], open_env: Callable[[int], An
         write_json(marker, {"key": key, "frames": len(houses) * frames_per_house})
         return data
 
-    make.cache_key = key  # type: ignore[attr-defined]
-    return make
+    return PretrainingSet(key, make)
 
 
 def pretraining_dataset(houses: int, frames_per_house: int, image_size: int, seed: int = 0,
                         min_objects: int = 0,
-                        progress: Callable[[str], None] | None = None) -> Callable[[Path], Path]:
+                        progress: Callable[[str], None] | None = None) -> PretrainingSet:
     """The embedded suite's pretraining set (:func:`frames_dataset`): ``frames_per_house``
     random frames of each of the first ``houses`` pretraining houses (paper: 100 frames in
-    each of 64 houses). Its ``cache_key`` names the set with the houses' layout
+    each of 64 houses). Its ``key`` names the set with the houses' layout
     fingerprints, so that a generator change is a cache miss, never stale weights."""
     if not 0 <= houses <= len(PRETRAINING_HOUSES):
         raise InputError(f"pretraining: houses must be in [0, {len(PRETRAINING_HOUSES)}], got "
@@ -245,35 +252,6 @@ class PretrainResult:
     card_path: Path
 
 
-def _cpu_model() -> str:
-    """The processor's name (``platform.processor()`` is empty on Linux)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
-
-
-def _machine(device: str) -> dict[str, Any]:
-    import torch
-
-    info: dict[str, Any] = {"platform": platform.platform(), "processor": _cpu_model(),
-                            "cpu_count": os.cpu_count(), "python": platform.python_version(),
-                            "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-                            "device": device}
-    try:
-        import ultralytics
-
-        info["ultralytics"] = ultralytics.__version__
-    except ImportError:  # pragma: no cover - pretraining needs it
-        pass
-    if device != "cpu" and torch.cuda.is_available():
-        info["gpu"] = torch.cuda.get_device_name(0)
-    return info
-
-
 def evaluate_on_suite(detector: Detector, frames_per_house: int,
                       houses: tuple[int, ...] = ADAPTATION_HOUSES,
                       progress: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -347,7 +325,7 @@ def pretrain(config: DetectorConfig, *, out: str | os.PathLike | None = None,
                                                config.pretrain_mosaic)},
         "epochs": log,
         "wall_time_s": float(log[-1]["elapsed_s"]) if log else None,
-        "machine": _machine(config.device),
+        "machine": machine_info(config.device),
         "sha256": file_sha256(weights),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }

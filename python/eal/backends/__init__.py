@@ -12,23 +12,12 @@ from __future__ import annotations
 import importlib
 
 from eal.backends.base import Backend, Scene
+from eal.backends.registry import BUILTIN, REGISTERED, backend_names
 from eal.errors import InputError
 
 __all__ = ["BUILTIN", "Backend", "Scene", "backend_names", "get_backend", "register_backend"]
 
-BUILTIN: dict[str, str] = {
-    "house": "eal.backends.house",
-    "thor": "eal.backends.thor",
-    "replay": "eal.backends.replay",
-}
-"""Built-in backend name -> the module whose ``BACKEND`` is its instance."""
-
-_REGISTERED: dict[str, Backend] = {}
-
-
-def backend_names() -> tuple[str, ...]:
-    """Every backend a configuration's ``env`` may name."""
-    return tuple(dict.fromkeys([*BUILTIN, *_REGISTERED]))
+_REGISTERED = REGISTERED  # the registry's table (tests register a toy backend in it)
 
 
 def register_backend(backend: Backend) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 
 from eal.backends.base import Backend, Scene
 from eal.config import RunConfig
-from eal.detector import Detector, write_yolo_dataset
+from eal.detector import Detector, PretrainingSet, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
 from eal.envs.replay import ReplayDataset, load_replay
 from eal.errors import InputError
@@ -24,9 +24,9 @@ from eal.loop import TrajectoryReplay
 __all__ = ["BACKEND", "ReplayBackend", "ReplayScene", "pretraining_set"]
 
 
-def pretraining_set(dataset: ReplayDataset) -> Callable[[Path], Path]:
-    """The dataset's pretraining split as :meth:`eal.Detector.pretrain` takes it (a YOLO
-    dataset writer whose ``cache_key`` is the dataset's fingerprint)."""
+def pretraining_set(dataset: ReplayDataset) -> PretrainingSet:
+    """The dataset's pretraining split as :meth:`eal.Detector.pretrain` takes it, named by
+    the dataset's fingerprint."""
     def make(root: Path) -> Path:
         pre = dataset.pretrain
         if pre is None:
@@ -35,8 +35,7 @@ def pretraining_set(dataset: ReplayDataset) -> Callable[[Path], Path]:
         return write_yolo_dataset(root, list(dataset.read_frames(pre.frames)), list(pre.labels),
                                   dataset.class_names)
 
-    make.cache_key = f"replay:{dataset.fingerprint()}"  # type: ignore[attr-defined]
-    return make
+    return PretrainingSet(f"replay:{dataset.fingerprint()}", make)
 
 
 class ReplayScene(Scene):

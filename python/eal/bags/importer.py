@@ -38,7 +38,8 @@ from eal.bags.options import BagImportError, BagImportOptions, BagImportSummary
 from eal.bags.topics import listing, messages, open_reader, pick_topic, reader_errors
 from eal.bags.trajectories import Trajectories, pose_of, write_image
 from eal.bags.transforms import TransformTree
-from eal.envs.replay.dataset import REPLAY_FORMAT, load_replay
+from eal.envs.replay.dataset import REPLAY_FORMAT
+from eal.envs.replay.validation import load_replay
 
 __all__ = ["import_bag"]
 

@@ -19,11 +19,12 @@ interpolation with the initial weights) and :mod:`eal.detector.model` (the detec
 
 from eal.detector.cache import cache_dir, file_sha256
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
-from eal.detector.dataset import write_yolo_dataset
+from eal.detector.dataset import PretrainingSet, write_yolo_dataset
 from eal.detector.model import Detector
 from eal.detector.ultralytics_glue import TRAIN_AUGMENTATION, prepare_ultralytics
 from eal.detector.weights import read_weights, write_weights
 
-__all__ = ["TRAIN_AUGMENTATION", "Detector", "DetectorConfig", "cache_dir", "file_sha256",
+__all__ = ["TRAIN_AUGMENTATION", "Detector", "DetectorConfig", "PretrainingSet", "cache_dir",
+           "file_sha256",
            "prepare_ultralytics", "read_weights", "resolve_device", "torch_device",
            "write_weights", "write_yolo_dataset"]

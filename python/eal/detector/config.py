@@ -159,13 +159,13 @@ class DetectorConfig:
 
     def check_model(self) -> None:
         """Raises :class:`eal.InputError` when ``model`` names no model yaml eal can build (a
-        local yaml file checked by :func:`eal.detector.weights.check_architecture`, or one
+        local yaml file checked by :func:`eal.detector.architecture.check_architecture`, or one
         that ultralytics ships). Imports ultralytics: called when a detector is built, not
         when a configuration is read."""
         if self.model.endswith((".pt", ".safetensors")):
             return
+        from eal.detector.architecture import architecture_of
         from eal.detector.ultralytics_glue import prepare_ultralytics
-        from eal.detector.weights import architecture_of
 
         prepare_ultralytics()
         architecture_of(self.model)

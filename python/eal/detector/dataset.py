@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,25 @@ import numpy as np
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
-__all__ = ["write_yolo_dataset"]
+__all__ = ["PretrainingSet", "write_yolo_dataset"]
+
+
+@dataclass(frozen=True)
+class PretrainingSet:
+    """A detector's pretraining set as :meth:`eal.Detector.pretrain` takes it.
+
+    Attributes:
+        key: names the data (part of the cached detector's key): another key is another
+            detector, never stale weights.
+        write: writes the set as a YOLO dataset into the given folder and returns its
+            ``data.yaml``; called only when a training needs it (and by rehearsal).
+    """
+
+    key: str
+    write: Callable[[Path], Path]
+
+    def __call__(self, root: Path) -> Path:
+        return self.write(root)
 
 
 def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequence[GroundTruth],

@@ -4,7 +4,6 @@ prediction with class probabilities, and evaluation."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -14,7 +13,8 @@ import numpy as np
 
 from eal.detections import Detections
 from eal.detector.adaptation import check_alpha, interpolate
-from eal.detector.cache import cache_dir, file_sha256
+from eal.detector.architecture import architecture_of, build_network
+from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
 from eal.detector.training import train
 from eal.detector.ultralytics_glue import (
@@ -29,8 +29,6 @@ from eal.detector.ultralytics_glue import (
 )
 from eal.detector.weights import (
     SUFFIX,
-    architecture_of,
-    build_network,
     load_network,
     network_state,
     read_weights,
@@ -42,14 +40,6 @@ from eal.files import write_json
 from eal.progress import batch_starts
 
 __all__ = ["Detector"]
-
-
-def _read_record(path: Path) -> dict:
-    try:
-        value = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return {}
-    return value if isinstance(value, dict) else {}
 
 
 class Detector:
@@ -121,66 +111,18 @@ class Detector:
         when an earlier one was interrupted. :attr:`provenance` says which, and why.
 
         Args:
-            make_dataset: writes the pretraining YOLO dataset into the given folder and
-                returns its ``data.yaml`` (called only when training); its ``cache_key``
-                attribute names the data (part of the key).
+            make_dataset: the pretraining set (a :class:`eal.detector.PretrainingSet`, whose
+                ``key`` names the data, part of the detector's key), or any function writing a
+                YOLO dataset into the given folder and returning its ``data.yaml`` (called
+                only when training; its data then go unnamed).
             shipped: given the key, returns prebuilt weights (or None) and why.
 
         Returns:
             The cached initial weights, also loaded as the current model.
         """
-        key = self.config.key(self.class_names, getattr(make_dataset, "cache_key", ""))
-        self.key = key
-        self._pretraining_set = make_dataset  # what rehearsal samples (written when needed)
-        folder = cache_dir() / "detectors" / key
-        cached = folder / f"initial{SUFFIX}"
-        record = folder / "initial.json"
-        say = progress or (lambda _line: None)
-        provenance: dict = {"key": key, "weights": str(cached)}
-        if cached.exists():
-            recorded = _read_record(record)
-            if recorded.get("sha256") == file_sha256(cached):
-                provenance.update(source="cache", reason="cached by an earlier run",
-                                  trained_as=recorded.get("source"))
-            else:
-                say(f"cached detector {key} does not match its recorded SHA-256: replaced")
-                cached.unlink()
-        if not cached.exists():
-            found, why = shipped(key) if shipped is not None else (None, "")
-            if found is not None:
-                weights, source = Path(found), "shipped"
-                say(f"initial detector: {why}")
-            elif self.config.pretrain_epochs > 0 and self.config.pretrain_frames > 0:
-                if why:
-                    say(f"initial detector: {why}; pretraining instead")
-                say(f"pretraining detector {key} (cached afterwards)")
-                data = make_dataset(cache_dir() / "datasets" / f"pretrain-{key}")
-                # A weights file given as the model is where pretraining starts.
-                start = (read_weights(self.config.model)
-                         if self.config.model.endswith((".pt", SUFFIX)) else None)
-                weights = self._train(start, data, self.config.pretrain_epochs,
-                                      self.config.pretrain_lr, "train",
-                                      nominal_batch=self.config.pretrain_nominal_batch,
-                                      mosaic=self.config.pretrain_mosaic,
-                                      project=folder, resume=True,
-                                      save_period=self.config.pretrain_save_period)
-                source = "pretrained"
-            else:
-                # A weights file given as the model is the initial detector as it is.
-                weights = self.build()
-                source = ("given" if self.config.model.endswith((".pt", SUFFIX))
-                          else "untrained")
-            folder.mkdir(parents=True, exist_ok=True)
-            tmp = cached.with_suffix(".tmp")
-            shutil.copyfile(weights, tmp)
-            os.replace(tmp, cached)
-            write_json(record, {"sha256": file_sha256(cached), "source": source,
-                                "reason": why or None, "from": str(weights)})
-            provenance.update(source=source, reason=why or None)
-        self.provenance = provenance
-        self.initial_weights = cached
-        self.load(cached)
-        return cached
+        from eal.detector.initial import resolve_initial_weights
+
+        return resolve_initial_weights(self, make_dataset, progress, shipped=shipped)
 
     @staticmethod
     def training_log(folder: Path) -> list[dict]:

@@ -22,7 +22,8 @@ from copy import deepcopy
 from pathlib import Path
 from typing import Any
 
-from eal.detector.weights import FORMAT, build_network, network_state, write_weights
+from eal.detector.architecture import build_network
+from eal.detector.weights import FORMAT, network_state, write_weights
 from eal.errors import EalError, InputError
 
 __all__ = ["LAST", "RESUME", "read_resume", "train"]

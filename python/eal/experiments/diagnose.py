@@ -17,53 +17,19 @@ Two kinds of measurement, both read from finished run folders:
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from eal.detections import Detections
-from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.evaluation import annotated_split, f1_score, match
-from eal.files import atomic_write_bytes, markdown_text, read_json, write_csv
+from eal.evaluation import annotated_split
+from eal.experiments.run_files import checked_run_files, house_lattice, run_json
+from eal.experiments.score_study import STUDY_COLUMNS, score_study
+from eal.files import atomic_write_bytes, markdown_text, write_csv
 from eal.run_dir import RunDir
-from eal.selection import stage_one
 
-__all__ = ["collection_figure", "diagnose", "frame_errors", "score_study",
-           "selection_diagnostics", "spearman"]
-
-
-def _read(path: Path) -> dict:
-    try:
-        value = read_json(path)
-    except (OSError, ValueError) as err:
-        raise InputError(f"diagnose: cannot read {str(path)!r}: {err}") from err
-    if not isinstance(value, dict):
-        raise InputError(f"diagnose: {str(path)!r} is not a JSON object")
-    return value
-
-
-@contextlib.contextmanager
-def _run_files(run_dir: Path):
-    """A run folder whose files (trajectory, selections, oracle answers, annotations) do not
-    hold what eal writes is an :class:`InputError` naming it, not a traceback."""
-    try:
-        yield
-    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
-        if isinstance(err, InputError):
-            raise
-        raise InputError(f"diagnose: {str(run_dir)!r} holds a file eal did not write as it "
-                         f"is ({type(err).__name__}: {err})") from err
-
-
-def _house_lattice(house: int):
-    from eal.envs.house.env import house_lattice
-    from eal.envs.house.generator import generate_house
-
-    return house_lattice(generate_house(house))
+__all__ = ["collection_figure", "diagnose", "selection_diagnostics"]
 
 
 def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
@@ -97,12 +63,12 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
         two say how much of each a selection made.
     """
     run_dir = Path(run_dir)
-    config = _read(RunDir(run_dir).config_file)
+    config = run_json(RunDir(run_dir).config_file)
     if config.get("env", "house") != "house":
         raise InputError("diagnose: selection diagnostics need a suite (house) run")
-    metrics = _read(RunDir(run_dir).metrics_json)["rounds"]
-    trajectory = _read(RunDir(run_dir).trajectory_file)["states"]
-    lattice = _house_lattice(int(config["house"])) if lattice is None else lattice
+    metrics = run_json(RunDir(run_dir).metrics_json)["rounds"]
+    trajectory = run_json(RunDir(run_dir).trajectory_file)["states"]
+    lattice = house_lattice(int(config["house"])) if lattice is None else lattice
     cells = lattice.states_of(np.asarray(trajectory, np.int64))[:, :2] if trajectory \
         else np.zeros((0, 2), np.int64)
     reachable_cells = int(np.asarray(lattice.reachable).sum())  # (H, W) bool
@@ -119,7 +85,7 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
     annotated_classes: set[int] = set()
     for m in metrics[1:]:
         r = int(m["round"])
-        sel = _read(RunDir(run_dir).selection(r))
+        sel = run_json(RunDir(run_dir).selection(r))
         selected = sel["selected"]
         frames = np.array([s["frame"] for s in selected], np.int64)
         collected = np.searchsorted(round_ends, frames, side="right") + 1
@@ -133,7 +99,7 @@ def selection_diagnostics(run_dir: str | Path, *, weak_fraction: float = 1 / 3,
         for f in frames:
             path = RunDir(run_dir).oracle_answer(int(f))
             if path.exists():
-                classes.extend(int(c) for c in _read(path)["classes"])
+                classes.extend(int(c) for c in run_json(path)["classes"])
         annotated_classes.update(classes)
         shown, unshown = annotated_split(ap0, annotated_classes)
         ap = np.asarray(m.get("ap50") or [], np.float64)
@@ -170,153 +136,10 @@ def _mean_change(ap: np.ndarray, ap0: np.ndarray, classes: list[int]) -> float:
     return float(change.mean()) if np.isfinite(change).all() else float("nan")
 
 
-def frame_errors(predictions: Sequence[Detections], truths: Sequence[GroundTruth],
-                 iou_threshold: float = 0.5) -> np.ndarray:
-    """Per frame, missed objects plus false boxes at ``iou_threshold`` (class must match):
-    int64 ``(M,)``."""
-    out = np.zeros(len(predictions), np.int64)
-    for k, (pred, truth) in enumerate(zip(predictions, truths, strict=True)):
-        hits = match(pred, truth, iou_threshold)
-        out[k] = (len(truth) - int(hits.sum())) + int((~hits).sum())
-    return out
-
-
-def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation of two float ``(M,)`` arrays (average ranks for ties);
-    NaN when either is constant."""
-    from scipy.stats import rankdata  # type: ignore[import-untyped]
-
-    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
-    if len(x) < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
-        return float("nan")
-    return float(np.corrcoef(rankdata(x), rankdata(y))[0, 1])
-
-
-def _above(pred: Detections, conf: float) -> Detections:
-    keep = pred.scores >= conf
-    return Detections(pred.boxes[keep], pred.classes[keep], pred.scores[keep],
-                      None if pred.probs is None else pred.probs[keep])
-
-
-def score_study(run_dir: str | Path, *, round_index: int = 1,
-                confidences: Sequence[float] = (0.05, 0.1, 0.2, 0.3, 0.4),
-                regions: Sequence[tuple[float, float]] = ((24.0, 16.0), (12.0, 8.0), (0.0, 0.0)),
-                pool: int | None = None, seed: int = 0,
-                progress: Callable[[str], None] = print) -> list[dict]:
-    """How well each score ranks the candidates of one round by the detector's errors.
-
-    The buffer a round ranked (the frames collected up to ``round_index`` less those
-    annotated before it) is rendered again from the run's trajectory, with its ground
-    truth; the model that ranked it (``weights/round_{round_index - 1}.safetensors``) predicts each
-    frame once at the lowest confidence, and each confidence threshold keeps its boxes (NMS
-    keeps a box only against higher-scoring ones, so this equals predicting at that
-    threshold).
-
-    Args:
-        run_dir: a finished (or at least ``round_index``-rounds) suite run.
-        round_index: the round whose stage 1 is studied (1: the initial detector).
-        confidences: thresholds to study (the paper's is 0.2).
-        regions: ``(min_size, border)`` settings of Prediction Discrepancy to study, in
-            pixels of a 640 px frame as the paper states them (its are 24 and 16), scaled
-            to the run's frames as the run scales them.
-        pool: how many top frames to compare (default the run's stage-1 pool, 3A).
-        seed: for the Random score.
-
-    Returns:
-        One dict per (score, confidence, region setting): ``score``, ``conf``, ``min_size``,
-        ``border`` (as given, 640 px units; None for the other scores), ``frames``,
-        ``nonzero_fraction``, ``spearman_errors`` (rank correlation of the score with the
-        frame's errors), ``pool_errors_mean`` (mean errors of the top
-        ``pool`` frames, ties broken by the seeded order), ``all_errors_mean``,
-        ``pool_objects_mean``, ``all_objects_mean``, ``pool_empty_fraction``, ``pool_f1`` and
-        ``all_f1`` (the detector's F1 on the pool's frames and on all candidates: Table I's
-        F1 on annotated frames, before any selection), ``top_errors_mean`` (mean errors of
-        the top A frames: how much sharper a pool of A would be than one of 3A).
-    """
-    from eal.config import RunConfig
-    from eal.consistency import frame_discrepancy, paper_thresholds
-    from eal.detector import Detector
-    from eal.envs.suite import suite_class_names, suite_env
-    from eal.scoring import ScoringContext, score
-
-    run_dir = Path(run_dir)
-    config = RunConfig.from_dict(_read(RunDir(run_dir).config_file))
-    if config.env != "house":
-        raise InputError("diagnose: the score study needs a suite (house) run")
-    metrics = _read(RunDir(run_dir).metrics_json)["rounds"]
-    if not 1 <= round_index < len(metrics):
-        raise InputError(f"diagnose: round {round_index} is not a finished round of "
-                         f"{str(run_dir)!r} (it has {len(metrics) - 1})")
-    weights = RunDir(run_dir).weights(round_index - 1)
-    n_frames = int(metrics[round_index]["buffer_frames"])
-    trajectory = _read(RunDir(run_dir).trajectory_file)["states"]
-    states: list[int] = list(dict.fromkeys(int(s) for s in trajectory))[:n_frames]
-    annotated = set()
-    for r in range(1, round_index):
-        annotated |= {s["frame"] for s in
-                      _read(RunDir(run_dir).selection(r))["selected"]}
-    candidates = np.array([f for f in range(len(states)) if f not in annotated], np.int64)
-    pool = config.pool_factor * config.annotations if pool is None else int(pool)
-    top_a = min(pool, config.annotations)
-
-    names = suite_class_names()
-    detector = Detector(replace(config.detector, conf=min(confidences)), names,
-                        RunDir(run_dir).detector_workdir, progress=None)
-    detector.load(weights)
-    frames, truths = [], []
-    with suite_env(config.house, image_size=config.detector.image_size) as env:
-        for s in states:
-            frames.append(env.teleport(s).rgb)
-            truths.append(env.ground_truth())
-        lattice, camera = env.lattice, env.camera
-    progress(f"score study: {len(states)} frames of house {config.house} rendered")
-    low = detector.predict(frames)
-    class_ap = np.nan_to_num(np.asarray(metrics[round_index - 1]["ap50"], np.float64))
-    positions = list(range(len(candidates)))
-
-    rows = []
-    for conf in confidences:
-        preds = [_above(p, conf) for p in low]
-        errors = frame_errors([preds[f] for f in candidates], [truths[f] for f in candidates])
-        objects = np.array([len(truths[f]) for f in candidates], np.int64)
-        all_f1 = f1_score([preds[f] for f in candidates], [truths[f] for f in candidates])
-        ctx = ScoringContext(lattice, camera, states, preds, np.random.default_rng(seed),
-                             truths=truths, class_ap=class_ap)
-        values: list[tuple[str, float | None, float | None, np.ndarray]] = []
-        for min_size, border in regions:
-            d = frame_discrepancy(lattice, states, preds, camera,
-                                  **paper_thresholds(camera.width, min_size, border)).frames
-            values.append(("discrepancy", float(min_size), float(border), d))
-        for name in ("count", "entropy", "random", "oracle"):
-            values.append((name, None, None, score(name, ctx)))
-        for name, size, edge, raw in values:
-            v = np.asarray(raw, np.float64)[candidates]
-            # Stage 1 itself: the highest scores, ties in the seeded order.
-            top = stage_one(positions, v, [], pool, pool_factor=1, seed=seed)[0]
-            rows.append({
-                "score": name, "conf": conf, "min_size": size, "border": edge,
-                "frames": len(candidates), "nonzero_fraction": float(np.mean(v > 0)),
-                "spearman_errors": spearman(v, errors),
-                "pool_errors_mean": float(errors[top].mean()),
-                "all_errors_mean": float(errors.mean()),
-                "pool_objects_mean": float(objects[top].mean()),
-                "all_objects_mean": float(objects.mean()),
-                "pool_empty_fraction": float(np.mean(objects[top] == 0)),
-                "pool_f1": f1_score([preds[f] for f in candidates[top]],
-                                    [truths[f] for f in candidates[top]]),
-                "all_f1": all_f1,
-                "top_errors_mean": float(errors[top[:top_a]].mean()),
-            })
-    return rows
-
-
 _SELECTION_COLUMNS = ("score_nonzero_fraction", "pool_zero_fraction", "from_this_round",
                       "age_rounds", "empty_fraction", "objects_mean", "weak_class_share",
                       "distance_to_annotated_m", "coverage", "unannotated_classes",
                       "ap50_change_annotated", "ap50_change_unannotated")
-_STUDY_COLUMNS = ("nonzero_fraction", "spearman_errors", "pool_errors_mean", "top_errors_mean",
-                  "all_errors_mean", "pool_objects_mean", "pool_empty_fraction", "pool_f1",
-                  "all_f1")
 
 
 def _mean(values: list) -> float:
@@ -337,7 +160,8 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     (with ``study``: a row per run, score, confidence and region setting; on the runs of
     ``study_score`` only when given) and ``diagnostics.md``, the means per method and round
     and per score and setting. Returns the Markdown file's path."""
-    from eal.experiments.report import find_runs, method_name
+    from eal.experiments.report import method_name
+    from eal.experiments.runs import find_runs
 
     if not Path(root).is_dir():  # a report's runs.csv lacks what a run folder holds
         raise InputError(f"diagnose: {str(root)!r} is not a folder of runs (diagnose reads "
@@ -352,8 +176,8 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     lattices: dict[int, object] = {}
     selection_rows = []
     for run in runs:
-        lattice = lattices.setdefault(run.house, _house_lattice(run.house))
-        with _run_files(run.path):
+        lattice = lattices.setdefault(run.house, house_lattice(run.house))
+        with checked_run_files(run.path):
             for row in selection_diagnostics(run.path, lattice=lattice):
                 selection_rows.append({"method": run.method, "house": run.house,
                                        "seed": run.seed, **row})
@@ -393,7 +217,7 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
         study_rows = []
         for k, run in enumerate(studied, 1):
             progress(f"score study {k}/{len(studied)}: {run.path.name}")
-            with _run_files(run.path):
+            with checked_run_files(run.path):
                 rows = score_study(run.path, round_index=round_index,
                                    confidences=confidences, progress=progress)
             for row in rows:
@@ -404,8 +228,8 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
                   f"On {len(studied)} runs' buffers, re-rendered with their ground truth; "
                   "errors are missed objects plus false boxes at IoU 0.5; the pool is the "
                   "top 3A by the score. Discrepancy's min size / border are in 640 px units.",
-                  "", "| score | conf | min size / border | " + " | ".join(_STUDY_COLUMNS)
-                  + " |", "| --- | --- | --- | " + " | ".join("---" for _ in _STUDY_COLUMNS)
+                  "", "| score | conf | min size / border | " + " | ".join(STUDY_COLUMNS)
+                  + " |", "| --- | --- | --- | " + " | ".join("---" for _ in STUDY_COLUMNS)
                   + " |"]
         def setting(r: dict) -> tuple:
             return r["score"], r["conf"], r["min_size"], r["border"]
@@ -417,7 +241,7 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
             at = [r for r in study_rows if setting(r) == key]
             region = "" if size is None else f"{size:g} / {border:g}"
             lines.append(f"| {markdown_text(name)} | {conf:g} | {region} | " + " | ".join(
-                _cell(_mean([r[c] for r in at])) for c in _STUDY_COLUMNS) + " |")
+                _cell(_mean([r[c] for r in at])) for c in STUDY_COLUMNS) + " |")
     report = out / "diagnostics.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
     return report
@@ -439,12 +263,12 @@ def collection_figure(run_dirs: Sequence[str | Path], path: str | Path, *,
     if not run_dirs:
         raise InputError("diagnose: collection_figure needs at least one run")
     labels = [d.name for d in run_dirs] if labels is None else list(labels)
-    rounds = max(1, min(rounds, max(len(_read(RunDir(d).metrics_json)["rounds"]) - 1
+    rounds = max(1, min(rounds, max(len(run_json(RunDir(d).metrics_json)["rounds"]) - 1
                                     for d in run_dirs)))
     fig, axes = plt.subplots(len(run_dirs), rounds, figsize=(2.4 * rounds, 2.5 * len(run_dirs)),
                              squeeze=False)
     for row, (run_dir, label) in enumerate(zip(run_dirs, labels, strict=True)):
-        names = _read(RunDir(run_dir).metrics_json).get("class_names", [])
+        names = run_json(RunDir(run_dir).metrics_json).get("class_names", [])
         for r in range(1, rounds + 1):
             ax = axes[row][r - 1]
             ax.set_xticks([])
@@ -454,15 +278,15 @@ def collection_figure(run_dirs: Sequence[str | Path], path: str | Path, *,
             if r == 1:
                 ax.set_ylabel(label, fontsize=9)
             selection = RunDir(run_dir).selection(r)
-            if not selection.exists() or not _read(selection)["selected"]:
+            if not selection.exists() or not run_json(selection)["selected"]:
                 continue
-            frame = int(_read(selection)["selected"][0]["frame"])
+            frame = int(run_json(selection)["selected"][0]["frame"])
             image = cv2.imread(str(RunDir(run_dir).annotation_image(frame)))
             if image is None:
                 continue
             ax.imshow(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
             answer = RunDir(run_dir).oracle_answer(frame)
-            truth = _read(answer) if answer.exists() else {"boxes": [], "classes": []}
+            truth = run_json(answer) if answer.exists() else {"boxes": [], "classes": []}
             for (x0, y0, x1, y1), c in zip(truth["boxes"], truth["classes"], strict=True):
                 ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1,
                                            color="yellow"))

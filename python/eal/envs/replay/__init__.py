@@ -19,9 +19,11 @@ actions are forward, backward, left, right, rotate clockwise and counter-clockwi
 stand and crouch. Poses are continuous (the robot does not move on the lattice); a state is a
 pose binned to the lattice.
 
-One concept a module: :mod:`eal.envs.replay.dataset` (the format, its validation and the
-robot lattice), :mod:`eal.envs.replay.env` (:class:`ReplayEnv`, one trajectory played back)
-and :mod:`eal.envs.replay.recorder` (:func:`record_house_dataset`).
+One concept a module: :mod:`eal.envs.replay.dataset` (the format and the robot lattice),
+:mod:`eal.envs.replay.validation` (:func:`load_replay`, which checks it all),
+:mod:`eal.envs.replay.env` (:class:`ReplayEnv`, one trajectory played back),
+:mod:`eal.envs.replay.labels` (labelled sets in and out) and :mod:`eal.envs.replay.recorder`
+(:func:`record_house_dataset`).
 """
 
 from eal.envs.replay.dataset import (
@@ -33,10 +35,10 @@ from eal.envs.replay.dataset import (
     RobotLattice,
     Trajectory,
     image_size,
-    load_replay,
 )
 from eal.envs.replay.env import ReplayEnv
 from eal.envs.replay.recorder import record_house_dataset
+from eal.envs.replay.validation import load_replay
 
 __all__ = [
     "REPLAY_FORMAT",

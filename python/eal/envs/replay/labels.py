@@ -184,7 +184,7 @@ def export_for_labelling(dataset: str | Path, out: str | Path, *, count: int = 2
         :func:`import_labelling`.
     """
     from eal.envs.protocol import GroundTruth
-    from eal.envs.replay.dataset import load_replay
+    from eal.envs.replay.validation import load_replay
     from eal.oracle import OwlOracle, export_review
 
     data = load_replay(dataset, require_heldout=False)
@@ -233,7 +233,7 @@ def import_labelling(dataset: str | Path, batch: str | Path, *, labels: str | Pa
     Returns:
         The new ``dataset.json`` table.
     """
-    from eal.envs.replay.dataset import load_replay
+    from eal.envs.replay.validation import load_replay
     from eal.oracle import import_review
 
     if as_set not in ("heldout", "pretrain"):

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from eal.envs.protocol import GroundTruth
-from eal.envs.replay.dataset import CAMERA_HEIGHTS, REPLAY_FORMAT, ReplayDataset, load_replay
+from eal.envs.replay.dataset import CAMERA_HEIGHTS, REPLAY_FORMAT, ReplayDataset
+from eal.envs.replay.validation import load_replay
 from eal.errors import InputError, PlanningError
 
 __all__ = ["record_house_dataset"]
