@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["atomic_write_bytes", "csv_text", "csv_value", "markdown_text", "read_json",
-           "write_csv", "write_json"]
+           "read_json_table", "write_csv", "write_json"]
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -95,6 +95,23 @@ def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES) -> Any:
         return json.loads(data.decode("utf-8"))
     except RecursionError:
         raise ValueError(f"{str(path)!r} is nested too deeply") from None
+
+
+def read_json_table(path: Path, what: str) -> dict:
+    """A JSON file that must hold a table (:func:`read_json`'s limits).
+
+    Raises:
+        eal.InputError: it cannot be read or is not a table; ``what`` starts the message.
+    """
+    from eal.errors import InputError
+
+    try:
+        value = read_json(path)
+    except (OSError, ValueError) as err:
+        raise InputError(f"{what}: cannot read {str(path)!r}: {err}") from err
+    if not isinstance(value, dict):
+        raise InputError(f"{what}: {str(path)!r} does not hold a JSON table")
+    return value
 
 
 _FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from eal.errors import InputError
-from eal.files import read_json
+from eal.files import read_json, read_json_table
 
 __all__ = ["LOCK_NAME", "RunDir", "RunLock", "method_of"]
 
@@ -160,16 +160,9 @@ class RunDir:
         Raises:
             InputError: missing, unreadable, or not a table.
         """
-        path = self.config_file
-        if not path.exists():
+        if not self.config_file.exists():
             raise InputError(f"{str(self.path)!r} holds no run (no config.json)")
-        try:
-            saved = read_json(path)
-        except (OSError, ValueError) as err:
-            raise InputError(f"{str(path)!r} is unreadable: {err}") from err
-        if not isinstance(saved, dict):
-            raise InputError(f"{str(path)!r} does not hold a configuration")
-        return saved
+        return read_json_table(self.config_file, "run folder")
 
     def read_metrics(self) -> list[dict] | None:
         """``metrics.json``'s rounds; None when it is missing, unreadable or not rounds."""

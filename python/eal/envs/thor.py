@@ -28,15 +28,13 @@ from typing import Any
 import numpy as np
 
 from eal._eal import Lattice
+from eal.envs.lattice_env import LatticeEnvironment
 from eal.envs.protocol import (
     HORIZONS_DEG,
     MIN_LABEL_PIXELS,
     N_YAW,
     GroundTruth,
-    Observation,
-    StepResult,
     min_label_pixels,
-    random_reachable_state,
 )
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
@@ -209,7 +207,7 @@ def event_ground_truth(
                        np.asarray(classes, np.int64))
 
 
-class ThorEnv:
+class ThorEnv(LatticeEnvironment):
     """An AI2-THOR ProcTHOR house as an :class:`eal.envs.Environment`.
 
     Args:
@@ -247,25 +245,14 @@ class ThorEnv:
         self._y = float(event.metadata["agent"]["position"]["y"])
         self._state = int(self._lattice.reachable_states()[0])
         self._event = event
+        self._frame = np.asarray(event.frame, np.uint8) if event.frame is not None else None
         self._present = pickupable_types(event.metadata.get("objects", []))
         self._rng = np.random.default_rng(0)
         self._closed = False
 
     @property
-    def lattice(self) -> Lattice:
-        return self._lattice
-
-    @property
-    def camera(self) -> Camera:
-        return self._camera
-
-    @property
     def class_names(self) -> list[str]:
         return list(self._class_names)
-
-    @property
-    def state(self) -> int:
-        return self._state
 
     def object_classes(self) -> np.ndarray:
         """int64: the label ids of the listed classes present in the house (pickupable)."""
@@ -280,28 +267,13 @@ class ThorEnv:
                 "rotation": {"x": 0.0, "y": 360.0 * yaw / N_YAW, "z": 0.0},
                 "horizon": HORIZONS_DEG[pitch], "standing": True}
 
-    def teleport(self, state: int | tuple[int, int, int, int]) -> Observation:
-        index = self._lattice.index(state)
-        if not self._lattice.is_reachable(index):
-            raise InputError(f"teleport: state {self._lattice.state(index)} is not reachable")
-        event = self._controller.step(action="Teleport", **self.pose(index))
+    def _show(self, state: int) -> np.ndarray:
+        event = self._controller.step(action="Teleport", **self.pose(state))
         if not event.metadata.get("lastActionSuccess", True):
-            raise EalError(f"thor: Teleport to {self._lattice.state(index)} failed: "
+            raise EalError(f"thor: Teleport to {self._lattice.state(state)} failed: "
                            f"{event.metadata.get('errorMessage')}")
-        self._event, self._state = event, index
-        return Observation(np.asarray(event.frame, np.uint8), index)
-
-    def reset(self, seed: int | None = None) -> Observation:
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        return self.teleport(random_reachable_state(self._lattice, self._rng))
-
-    def step(self, action: int) -> StepResult:
-        nxt = self._lattice.step(self._state, int(action))
-        legal = nxt != self._state
-        obs = self.teleport(nxt) if legal else Observation(np.asarray(self._event.frame),
-                                                            self._state)
-        return StepResult(obs, {"legal": legal, "action": int(action)})
+        self._event = event
+        return np.asarray(event.frame, np.uint8)
 
     def ground_truth(self) -> GroundTruth:
         e = self._event
@@ -313,9 +285,3 @@ class ThorEnv:
         if not self._closed:
             self._closed = True
             self._controller.stop()
-
-    def __enter__(self) -> ThorEnv:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()

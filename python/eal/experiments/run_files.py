@@ -8,19 +8,14 @@ import contextlib
 from pathlib import Path
 
 from eal.errors import InputError
-from eal.files import read_json
+from eal.files import read_json_table
 
 __all__ = ["checked_run_files", "house_lattice", "run_json"]
 
 
 def run_json(path: Path) -> dict:
-    try:
-        value = read_json(path)
-    except (OSError, ValueError) as err:
-        raise InputError(f"diagnose: cannot read {str(path)!r}: {err}") from err
-    if not isinstance(value, dict):
-        raise InputError(f"diagnose: {str(path)!r} is not a JSON object")
-    return value
+    """A run file's JSON table; an :class:`InputError` naming it when it is not one."""
+    return read_json_table(path, "diagnose")
 
 
 @contextlib.contextmanager

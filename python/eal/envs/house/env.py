@@ -18,14 +18,12 @@ from eal._compat import hide_triton_without_gpu
 from eal._eal import Lattice
 from eal.envs.house.generator import CLASS_NAMES, GRID, House, generate_house
 from eal.envs.house.mjcf import house_xml
+from eal.envs.lattice_env import LatticeEnvironment
 from eal.envs.protocol import (
     HORIZONS_DEG,
     N_YAW,
     GroundTruth,
-    Observation,
-    StepResult,
     min_label_pixels,
-    random_reachable_state,
 )
 from eal.errors import EalError, InputError
 from eal.overlap import Camera
@@ -60,7 +58,7 @@ def _import_mujoco():
     return mujoco
 
 
-class HouseEnv:
+class HouseEnv(LatticeEnvironment):
     """One procedural house as an :class:`eal.envs.Environment`.
 
     Args:
@@ -120,54 +118,18 @@ class HouseEnv:
         self._object_class = self._label_of[
             np.array([o.class_id for o in self.house.objects], np.int64)]
         self._state = int(self._lattice.reachable_states()[0])
-        self._rgb: np.ndarray | None = None
+        self._frame: np.ndarray | None = None
         self._rng = np.random.default_rng(house_seed)
 
     # ------------------------------------------------------------------ the protocol
-
-    @property
-    def lattice(self) -> Lattice:
-        return self._lattice
-
-    @property
-    def camera(self) -> Camera:
-        return self._camera
 
     @property
     def class_names(self) -> list[str]:
         """The labelled classes; ground-truth class ids index this list."""
         return [CLASS_NAMES[c] for c in self._labelled]
 
-    @property
-    def state(self) -> int:
-        return self._state
-
-    def reset(self, seed: int | None = None) -> Observation:
-        """Teleports to a uniformly drawn reachable state (``seed`` makes it repeatable)."""
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        return self.teleport(random_reachable_state(self._lattice, self._rng))
-
-    def step(self, action: int) -> StepResult:
-        """Takes ``action`` (0..7); an illegal one leaves the state as it is."""
-        if isinstance(action, bool) or not isinstance(action, int | np.integer) \
-                or not 0 <= action < 8:
-            raise InputError(f"action: expected an action id 0..7, got {action!r}")
-        nxt = self._lattice.step(self._state, int(action))
-        legal = nxt != self._state
-        self._state = nxt
-        if legal or self._rgb is None:
-            self._rgb = self._render_rgb()
-        return StepResult(Observation(self._rgb, self._state),
-                          {"legal": legal, "action": int(action)})
-
-    def teleport(self, state: int | tuple[int, int, int, int]) -> Observation:
-        index = self._lattice.index(state)
-        if not self._lattice.is_reachable(index):
-            raise InputError(f"teleport: state {self._lattice.state(index)} is not reachable")
-        self._state = index
-        self._rgb = self._render_rgb()
-        return Observation(self._rgb, self._state)
+    def _show(self, state: int) -> np.ndarray:
+        return self._render_rgb(self.pose(state))
 
     def ground_truth(self) -> GroundTruth:
         """The labelled objects of the current frame (segmentation pass; occlusion-aware)."""
@@ -187,12 +149,6 @@ class HouseEnv:
         renderer, self._renderer = getattr(self, "_renderer", None), None
         if renderer is not None:
             renderer.close()
-
-    def __enter__(self) -> HouseEnv:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def __del__(self) -> None:
         try:
