@@ -56,16 +56,21 @@ def tiny_run(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript", "openvino"])
 def test_an_export_reproduces_the_adapted_detector(tiny_run, tmp_path, fmt, monkeypatch):
     if fmt == "onnx":
         pytest.importorskip("onnx")
         pytest.importorskip("onnxruntime")
+    if fmt == "openvino":
+        pytest.importorskip("openvino")
     from eal.export import export_run
 
     result = export_run(tiny_run, fmt=fmt, out=tmp_path / fmt, check_frames=6,
                         progress=lambda line: None)
-    assert result.path.is_file() and result.round == 1 and result.frames == 6
+    # OpenVINO writes a folder (model.xml and its weights), the others one file.
+    assert (result.path.is_dir() and list(result.path.glob("*.xml")) if fmt == "openvino"
+            else result.path.is_file())
+    assert result.round == 1 and result.frames == 6
     assert result.boxes > 0 and result.parity and result.worst_iou >= 0.99
     record = json.loads((tmp_path / fmt / "export.json").read_text())
     assert record["parity"]["ok"] and record["weights"] == "round_01.safetensors"

@@ -99,7 +99,19 @@ def _runtime(path: Path, fmt: str) -> Callable[[Any], np.ndarray] | None:
                     outs.append(y[0] if isinstance(y, tuple | list) else y)
             return torch.cat(outs).numpy()
         return forward
-    return None  # openvino: checked only where its runtime is installed (not here)
+    try:
+        import openvino
+    except ImportError:
+        return None
+    xml = path if path.suffix == ".xml" else next(iter(sorted(Path(path).glob("*.xml"))), None)
+    if xml is None:
+        return None
+    compiled = openvino.Core().compile_model(str(xml), "CPU")
+    output = compiled.output(0)
+
+    def forward(x):
+        return np.concatenate([compiled(x[k:k + 1].numpy())[output] for k in range(len(x))])
+    return forward
 
 
 def _last_round(run_dir: Path) -> int:
