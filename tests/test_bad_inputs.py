@@ -312,3 +312,29 @@ def test_scalar_fuzz_of_the_native_api_in_a_subprocess():
     done = subprocess.run([sys.executable, "-c", SCALAR_FUZZ], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0 and "survived" in done.stdout, done.stdout + done.stderr[-3000:]
+
+
+def test_a_config_file_in_sections_reads_as_the_flat_one(tmp_path):
+    from eal.config import apply_settings, load_config, settings_from_assignments
+
+    sections = tmp_path / "run.toml"
+    sections.write_text('seed = 2\n[budget]\nrounds = 2\nsteps = 30\nannotations = 4\n'
+                        '[agent]\nname = "frontier"\nkappa = 2.0\n[env]\nhouse = 1003\n'
+                        '[oracle]\nname = "ground-truth"\n[selection]\nscore = "count"\n'
+                        '[detector]\nretrain_epochs = 3\n')
+    flat = tmp_path / "flat.toml"
+    flat.write_text('seed = 2\nrounds = 2\nsteps = 30\nannotations = 4\nagent = "frontier"\n'
+                    'kappa = 2.0\nhouse = 1003\noracle = "ground-truth"\nscore = "count"\n'
+                    '[detector]\nretrain_epochs = 3\n')
+    assert load_config("quick", sections) == load_config("quick", flat)
+    config = apply_settings(load_config("quick"), settings_from_assignments(
+        ["agent.kappa=1.5", "budget.rounds=4", "env.name=house"]), "--set")
+    assert (config.kappa, config.rounds, config.env) == (1.5, 4, "house")
+    sections.write_text("[agent]\nspeed = 3\n")
+    with pytest.raises(eal.InputError, match=r"unknown key\(s\) \['speed'\].*\[agent\].*kappa"):
+        load_config("quick", sections)
+    sections.write_text('rounds = 3\n[budget]\nrounds = 4\n')
+    with pytest.raises(eal.InputError, match="'rounds' is set twice"):
+        load_config("quick", sections)
+    with pytest.raises(eal.InputError, match="the sections are"):
+        settings_from_assignments(["weather.rain=1"])

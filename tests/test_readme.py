@@ -57,3 +57,13 @@ def test_quick_start_commands_match_ci():
     assert commands[1] == "bash scripts/test.sh"
     ci = (ROOT / ".ci" / "run").read_text()
     assert "bash scripts/setup.sh" in ci and "bash scripts/test.sh" in ci
+
+
+def test_getting_started_config_example_loads(tmp_path):
+    from eal.config import load_config
+
+    text = (ROOT / "docs" / "getting-started.md").read_text()
+    (tmp_path / "run.toml").write_text(re.search(r"```toml\n(.*?)```", text, re.S).group(1))
+    config = load_config("quick", tmp_path / "run.toml")
+    assert (config.rounds, config.agent, config.env, config.detector.retrain_interpolation) == \
+        (3, "adaptive", "house", 0.35)

@@ -20,8 +20,9 @@ from eal.errors import InputError
 from eal.scoring import SCORES
 from eal.surrogate import SURROGATES
 
-__all__ = ["ADDED_SETTINGS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "RunConfig",
-           "apply_settings", "load_config", "read_settings", "without_added_defaults"]
+__all__ = ["ADDED_SETTINGS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "SECTIONS", "RunConfig",
+           "apply_settings", "from_sections", "load_config", "read_settings",
+           "without_added_defaults"]
 
 RUN_RECORD_KEYS = ("suite", "initial_detector")
 """What a run's ``config.json`` records beside its settings (not settings themselves)."""
@@ -221,7 +222,50 @@ PRESETS: dict[str, RunConfig] = {
 PRESETS["thor"] = replace(PRESETS["paper"], env="thor", house=0)
 
 
+SECTIONS: dict[str, dict[str, str]] = {
+    "budget": {"rounds": "rounds", "steps": "steps", "annotations": "annotations",
+               "eval_frames": "eval_frames", "trajectories": "trajectories"},
+    "selection": {"score": "score", "pool_factor": "pool_factor",
+                  "resnet_weights": "resnet_weights"},
+    "agent": {"name": "agent", "candidates": "candidates", "kappa": "kappa",
+              "forest_trees": "forest_trees", "surrogate": "surrogate"},
+    "env": {"name": "env", "data": "data", "house": "house", "any_house": "any_house"},
+    "oracle": {"name": "oracle", "owl_weights": "owl_weights", "review": "review"},
+}
+"""A configuration's tables (``[budget]``, ``[selection]``, ``[agent]``, ``[env]``,
+``[oracle]``, beside ``[detector]`` and the top-level ``seed``): section key -> the setting
+it is. The flat keys (``rounds = 3``, ``agent = "frontier"``, as ``config.json`` holds them)
+still work; a section given as a table is read into them."""
+
+
+def from_sections(settings: dict[str, Any], where: str) -> dict[str, Any]:
+    """``settings`` with every section table (:data:`SECTIONS`) read into flat keys.
+
+    Raises:
+        InputError: a key a section does not have (naming the section's keys), or a setting
+            given twice (in its section and flat).
+    """
+    flat = {k: v for k, v in settings.items() if not (k in SECTIONS and isinstance(v, dict))}
+    for section, keys in SECTIONS.items():
+        table = settings.get(section)
+        if not isinstance(table, dict):
+            continue
+        unknown = sorted(set(table) - set(keys))
+        if unknown:
+            raise InputError(f"config: unknown key(s) {unknown} in {where}'s [{section}]; "
+                             f"known: {sorted(keys)}")
+        for key, value in table.items():
+            name = keys[key]
+            if name in flat:
+                raise InputError(f"config: {name!r} is set twice in {where} (in [{section}] "
+                                 f"and outside it)")
+            flat[name] = value
+    return flat
+
+
 def _merge(base: Any, overrides: dict[str, Any], where: str) -> Any:
+    if isinstance(base, RunConfig):
+        overrides = from_sections(overrides, where)
     known = {f.name: f for f in fields(base)}
     unknown = sorted(set(overrides) - set(known))
     if unknown:
@@ -268,8 +312,9 @@ def read_settings(path: str | Path) -> dict[str, Any]:
 def settings_from_assignments(assignments: list[str]) -> dict[str, Any]:
     """A table of settings from ``KEY=VALUE`` strings (``eal run --set``, ultralytics'
     convention): ``detector.KEY`` (or a bare key that only the detector has) sets the
-    detector's; values read as TOML literals (``3``, ``0.35``, ``true``, ``"text"``) and
-    anything else as text (``detector.model=yolov5su.yaml``). Unknown keys are refused when
+    detector's, ``SECTION.KEY`` a section's (``agent.kappa=2``, :data:`SECTIONS`); values
+    read as TOML literals (``3``, ``0.35``, ``true``, ``"text"``) and anything else as text
+    (``detector.model=yolov5su.yaml``). Unknown keys are refused when
     the table is applied (:func:`apply_settings`), naming the known ones."""
     detector_keys = {f.name for f in fields(DetectorConfig)}
     run_keys = {f.name for f in fields(RunConfig)}
@@ -286,9 +331,10 @@ def settings_from_assignments(assignments: list[str]) -> dict[str, Any]:
         parts = key.split(".")
         if len(parts) == 1 and key not in run_keys and key in detector_keys:
             parts = ["detector", key]
-        if len(parts) > 2 or (len(parts) == 2 and parts[0] != "detector"):
-            raise InputError(f"config: --set {key!r}: only detector.KEY has a section")
-        target = table.setdefault("detector", {}) if len(parts) == 2 else table
+        if len(parts) > 2 or (len(parts) == 2 and parts[0] not in ("detector", *SECTIONS)):
+            raise InputError(f"config: --set {key!r}: the sections are "
+                             f"{['detector', *SECTIONS]}")
+        target = table.setdefault(parts[0], {}) if len(parts) == 2 else table
         target[parts[-1]] = value
     return table
 
