@@ -91,6 +91,14 @@ _seed = _bounded_int(0, 2**63 - 1, "a seed")
 _workers = _bounded_int(1, 1024, "workers")
 
 
+def _aggregate_options(parser: argparse.ArgumentParser, out: str, repetitions: int) -> None:
+    """``--out``, ``--repetitions`` and ``--seed`` of the commands that bootstrap."""
+    parser.add_argument("--out", type=_folder, default=None, help=f"default: {out}")
+    parser.add_argument("--repetitions", type=int, default=repetitions,
+                        help="bootstrap replicates")
+    parser.add_argument("--seed", type=_seed, default=0, help="seeds the bootstrap")
+
+
 PRETRAIN_OPTIONS = {
     # option: (DetectorConfig field, type, help)
     "model": ("model", str, "a yaml name (yolov5nu.yaml, yolov5su.yaml, ...) or a weights "
@@ -312,9 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
                                       "of every finished run under DIR (several: pooled)")
     r.add_argument("dir", nargs="+", help="a folder of runs, or the runs.csv of a report")
-    r.add_argument("--out", type=_folder, default=None, help="default: the first DIR/report")
-    r.add_argument("--repetitions", type=int, default=50_000, help="bootstrap replicates")
-    r.add_argument("--seed", type=_seed, default=0)
+    _aggregate_options(r, "the first DIR/report", 50_000)
     r.add_argument("--align-rounds", action="store_true",
                    help="runs of different round counts: cut every run to the shortest")
     r.set_defaults(handler=_report)
@@ -323,9 +329,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "between seeds")
     e.add_argument("a", help="a folder of runs, or the runs.csv of a report")
     e.add_argument("b", help="the same, for the other execution")
-    e.add_argument("--out", type=_folder, default=None, help="default: B/repeat")
-    e.add_argument("--repetitions", type=int, default=10_000, help="bootstrap replicates")
-    e.add_argument("--seed", type=_seed, default=0)
+    _aggregate_options(e, "B/repeat", 10_000)
     e.set_defaults(handler=_repeat)
     ex = sub.add_parser("export", help="a run's adapted detector as ONNX, TorchScript or "
                                        "OpenVINO, checked against the PyTorch model")
