@@ -460,3 +460,34 @@ retrain_interpolation = 0.5
     record = json.loads((run / "export" / "export.json").read_text())
     assert record["parity"]["ok"] and record["round"] == 1
     assert record["parity"]["frames"] == 4 and record["parity"]["boxes"] > 0
+
+
+def test_a_label_studio_export_is_a_labelled_set(house_walk, tmp_path):
+    """A Label Studio JSON export (uploaded images named '<hash>-<name>', boxes in percent)
+    as the pretraining set, beside a COCO held-out set."""
+    import cv2
+
+    bag = _bag_path(tmp_path, "sqlite3")
+    _house_bag(bag, house_walk, "sqlite3", "odometry")
+    coco = _coco(tmp_path / "heldout", house_walk, names=["cup", "plant"])
+    folder = tmp_path / "ls"
+    folder.mkdir()
+    tasks = []
+    for k, (_, _, rgb, _) in enumerate(house_walk[0][:3]):
+        cv2.imwrite(str(folder / f"9f2c{k}-frame{k}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        result = [{"type": "rectanglelabels", "original_width": 64, "original_height": 64,
+                   "value": {"x": 10.0, "y": 20.0, "width": 25.0, "height": 50.0,
+                             "rectanglelabels": ["plant"]}}]
+        tasks.append({"id": k, "data": {"image": f"/data/upload/1/9f2c{k}-frame{k}.png"},
+                      "annotations": [{"was_cancelled": False, "result": result}]})
+    (folder / "export.json").write_text(json.dumps(tasks))
+    out = tmp_path / "dataset"
+    import_bag(bag, out, BagImportOptions(class_names=("cup", "plant")), heldout=coco,
+               pretrain=folder / "export.json", progress=False)
+    data = load_replay(out)
+    assert len(data.pretrain) == 3 and len(data.heldout) == 4
+    assert data.pretrain.labels[0].classes.tolist() == [1]
+    np.testing.assert_allclose(data.pretrain.labels[0].boxes, [[6.4, 12.8, 22.4, 44.8]],
+                               atol=0.01)
+    np.testing.assert_array_equal(data.read_frame(data.pretrain.frames[2]),
+                                  house_walk[0][2][2])
