@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import eal
+from eal.cards import load_card
 from eal.config import PRESETS, QUICK_DETECTOR
 from eal.detector import DetectorConfig, file_sha256
 
@@ -200,7 +201,7 @@ def test_the_shipped_weights_are_the_quick_presets_and_detect(cache, tmp_path):
     weights, why = pretraining.find_shipped(key)
     assert weights is not None, why
     assert weights.stat().st_size < 10 * 2**20
-    card = pretraining.load_card(weights.with_suffix(".json"))
+    card = load_card(weights.with_suffix(".json"))
     assert card["eval"]["mean_map50"] >= 0.30 and card["image_size"] == 320
     det = Detector(QUICK_DETECTOR, suite_class_names(), tmp_path / "work")
     det.load(weights)

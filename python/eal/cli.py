@@ -120,8 +120,9 @@ PRETRAIN_OPTIONS = {
 def _pretrain(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from eal.cards import describe
     from eal.config import load_config
-    from eal.pretraining import describe, pretrain
+    from eal.pretraining import pretrain
 
     detector = load_config(args.preset, args.config).detector
     changes = {field: getattr(args, option) for option, (field, _, _) in PRETRAIN_OPTIONS.items()

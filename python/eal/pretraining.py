@@ -17,7 +17,6 @@ adaptation house.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import time
@@ -29,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from eal.cards import CARD_FORMAT, card_beside, describe
 from eal.detector import (
     Detector,
     DetectorConfig,
@@ -52,22 +52,18 @@ from eal.files import read_json, write_json
 from eal.machine import machine_info
 
 __all__ = [
-    "CARD_FORMAT",
     "SHIPPED_DIR",
     "PretrainResult",
-    "card_beside",
     "card_problems",
-    "describe",
     "evaluate_on_suite",
     "find_shipped",
     "frames_dataset",
-    "load_card",
+    "initial_detector",
     "pretrain",
     "pretraining_dataset",
     "suite_detector",
 ]
 
-CARD_FORMAT = "eal-model-card/1"
 SHIPPED_DIR = Path(__file__).parent / "weights"
 """Where the package keeps its pretrained detectors: ``NAME.safetensors`` beside
 ``NAME.json``."""
@@ -212,35 +208,32 @@ def find_shipped(key: str) -> tuple[Path | None, str]:
     return None, "no shipped weights match (" + " | ".join(reasons) + ")"
 
 
-def suite_detector(config: DetectorConfig, workdir: Path,
-                   progress: Callable[[str], None] = print) -> Detector:
-    """The initial detector of ``config`` on the embedded suite, ready to adapt: from the
-    cache, else from the shipped weights when their card matches, else pretrained now (and
-    cached). ``detector.provenance`` says which, and why."""
+def initial_detector(config: DetectorConfig, class_names: Sequence[str], workdir: Path,
+                     pretraining_set: Callable[[Path], Path],
+                     progress: Callable[[str], None] = print, *,
+                     shipped: Callable[[str], tuple[Path | None, str]] | None = None
+                     ) -> Detector:
+    """A run's initial detector, made the one way every backend makes it: a weights file
+    that ``eal pretrain`` wrote (its card beside it) is used as it is; otherwise
+    :meth:`eal.Detector.pretrain` (the cache, else ``shipped`` weights, else a pretraining
+    on ``pretraining_set``, cached). ``detector.provenance`` says which, and why."""
     if config.model.endswith((".pt", SUFFIX)) and config.pretrain_epochs > 0:
         card = card_beside(Path(config.model))
         if card is not None:
             progress(f"initial detector: {config.model} is an eal pretrain output "
                      f"({describe(card)}): used as it is, not pretrained again")
             config = replace(config, pretrain_epochs=0)
-    detector = Detector(config, suite_class_names(), Path(workdir), progress=progress)
-    detector.pretrain(_dataset_for(config, progress), progress,
-                      shipped=find_shipped)
+    detector = Detector(config, list(class_names), Path(workdir), progress=progress)
+    detector.pretrain(pretraining_set, progress, shipped=shipped)
     return detector
 
 
-def card_beside(weights: Path) -> dict[str, Any] | None:
-    """The model card of a weights file that ``eal pretrain`` wrote (``NAME.json`` or
-    ``card.json`` beside it, naming the file's SHA-256), or None."""
-    for path in (weights.with_suffix(".json"), weights.parent / "card.json"):
-        if path.is_file():
-            try:
-                card = load_card(path)
-            except InputError:
-                continue
-            if card.get("sha256") == file_sha256(weights):
-                return card
-    return None
+def suite_detector(config: DetectorConfig, workdir: Path,
+                   progress: Callable[[str], None] = print) -> Detector:
+    """The initial detector of ``config`` on the embedded suite (:func:`initial_detector`
+    with the suite's pretraining set and its shipped weights)."""
+    return initial_detector(config, suite_class_names(), workdir,
+                            _dataset_for(config, progress), progress, shipped=find_shipped)
 
 
 @dataclass(frozen=True)
@@ -379,21 +372,3 @@ def _learning_curve(detector: Detector, folder: Path, log: list[dict], eval_fram
     return points
 
 
-def describe(card: dict[str, Any]) -> str:
-    """One line naming a card's detector and its held-out quality."""
-    evals = card.get("eval") or {}
-    quality = (f", mean held-out mAP50 {evals['mean_map50']:.3f}" if "mean_map50" in evals
-               else "")
-    return (f"{card.get('model')} at {card.get('image_size')} px, suite "
-            f"{card.get('suite_version')}, key {card.get('key')}{quality}")
-
-
-def load_card(path: str | os.PathLike) -> dict[str, Any]:
-    """A model card from its JSON file (an :class:`eal.InputError` when it is not one)."""
-    try:
-        card = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"model card {str(path)!r} is unreadable: {err}") from err
-    if not isinstance(card, dict) or card.get("format") != CARD_FORMAT:
-        raise InputError(f"model card {str(path)!r} is not an {CARD_FORMAT} card")
-    return card

@@ -57,9 +57,10 @@ class ReplayScene(Scene):
                 self.progress("replay: the dataset has no pretraining split; the detector "
                               "starts untrained")
             det_cfg = replace(det_cfg, pretrain_epochs=0)
-        detector = Detector(det_cfg, self.dataset.class_names, workdir, progress=self.progress)
-        detector.pretrain(pretraining_set(self.dataset), self.progress)
-        return detector
+        from eal.pretraining import initial_detector
+
+        return initial_detector(det_cfg, self.dataset.class_names, workdir,
+                                pretraining_set(self.dataset), self.progress)
 
     def eval_set(self) -> tuple[np.ndarray, list[GroundTruth]]:
         heldout = self.dataset.heldout

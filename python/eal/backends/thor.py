@@ -42,13 +42,13 @@ class ThorScene(Scene):
         return list(self._names)
 
     def initial_detector(self, workdir: Path) -> Detector:
+        from eal.pretraining import initial_detector
+
         det = self.config.detector
-        detector = Detector(det, self._names, workdir, progress=self.progress)
-        detector.pretrain(self.suite.pretraining_dataset(
+        return initial_detector(det, self._names, workdir, self.suite.pretraining_dataset(
             det.pretrain_frames, det.image_size, self._names, houses=det.pretrain_houses,
             seed=det.seed, min_objects=det.pretrain_min_objects, progress=self.progress),
             self.progress)
-        return detector
 
     def eval_set(self) -> tuple[np.ndarray, list[GroundTruth]]:
         evals = self.suite.eval_set(self.config.house, self.config.eval_frames,
