@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eal.backends.base import Backend, Scene
+from eal.backends.simulator import SimulatorBackend
 from eal.config import RunConfig
 from eal.detector import Detector
 from eal.envs.protocol import GroundTruth
@@ -26,33 +26,36 @@ from eal.envs.suite import (
     suite_env,
 )
 from eal.errors import InputError
-from eal.loop import LatticeWalk
 from eal.pretraining import suite_detector
 
-__all__ = ["BACKEND", "HouseBackend", "HouseScene"]
+__all__ = ["BACKEND", "HouseBackend", "HouseSuite"]
 
 
-class HouseScene(Scene):
-    """An adaptation house of the embedded suite; its renderer opens with the loop."""
+class HouseSuite:
+    """The embedded suite (``house-suite-v1``) as a :class:`eal.backends.simulator.Suite`."""
 
-    @property
+    version = SUITE_VERSION
+
     def class_names(self) -> list[str]:
         return suite_class_names()
 
-    def initial_detector(self, workdir: Path) -> Detector:
-        return suite_detector(self.config.detector, workdir, self.progress)
+    def describe(self, house: int) -> str:
+        return f"house {house}"
 
-    def eval_set(self) -> tuple[np.ndarray, list[GroundTruth]]:
-        evals = static_eval_set(self.config.house, self.config.eval_frames,
-                                self.config.detector.image_size)
+    def env(self, house: int, image_size: int):
+        return suite_env(house, image_size=image_size)
+
+    def eval_set(self, house: int, n_frames: int,
+                 image_size: int) -> tuple[np.ndarray, list[GroundTruth]]:
+        evals = static_eval_set(house, n_frames, image_size)
         return evals.frames, evals.labels
 
-    def collector(self) -> LatticeWalk:
-        self._env = suite_env(self.config.house, image_size=self.config.detector.image_size)
-        return LatticeWalk(self.config, self._env)
+    def initial_detector(self, config: RunConfig, workdir: Path,
+                         progress: Callable[[str], None]) -> Detector:
+        return suite_detector(config.detector, workdir, progress)
 
 
-class HouseBackend(Backend):
+class HouseBackend(SimulatorBackend):
     name = "house"
     suite = SUITE_VERSION
 
@@ -72,8 +75,8 @@ class HouseBackend(Backend):
     def run_name(self, config: RunConfig) -> str:
         return f"{config.agent}-h{config.house}"
 
-    def open(self, config: RunConfig, progress: Callable[[str], None]) -> HouseScene:
-        return HouseScene(config, progress)
+    def open_suite(self, config: RunConfig, progress: Callable[[str], None]) -> HouseSuite:
+        return HouseSuite()
 
 
 BACKEND = HouseBackend()

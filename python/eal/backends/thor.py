@@ -14,55 +14,59 @@ from pathlib import Path
 
 import numpy as np
 
-from eal.backends.base import Backend, Scene
+from eal.backends.simulator import SimulatorBackend
 from eal.config import RunConfig
 from eal.detector import Detector
 from eal.envs.procthor import THOR_SUITE_VERSION, ProcthorSuite
 from eal.envs.protocol import GroundTruth
+from eal.envs.thor import ThorEnv
 from eal.errors import InputError
-from eal.loop import LatticeWalk
 
-__all__ = ["BACKEND", "ThorBackend", "ThorScene"]
+__all__ = ["BACKEND", "ThorBackend", "ThorSuite"]
 
 
-class ThorScene(Scene):
-    """One adaptation house of a ProcTHOR suite; AI2-THOR starts with the collector."""
+class ThorSuite:
+    """A ProcTHOR file's suite (:class:`eal.envs.procthor.ProcthorSuite`) as a
+    :class:`eal.backends.simulator.Suite`: its class names computed once, houses named by
+    their adaptation index (0 to 9)."""
 
-    def __init__(self, config: RunConfig, progress: Callable[[str], None]) -> None:
-        super().__init__(config, progress)
-        self.suite = ProcthorSuite.open(config.data)
-        self.line = self.suite.adaptation_line(config.house)
-        self._names = self.suite.class_names(progress)
-        progress(f"thor: {self.suite.n_houses} houses in {Path(config.data).name}: "
-                 f"{len(self.suite.pretraining)} pretrain, {len(self.suite.adaptation)} adapt; "
-                 f"house {config.house} is line {self.line}; {len(self._names)} classes")
+    version = THOR_SUITE_VERSION
 
-    @property
+    def __init__(self, data: str, progress: Callable[[str], None]) -> None:
+        self.procthor = ProcthorSuite.open(data)
+        self._names = self.procthor.class_names(progress)
+        self._progress = progress
+        progress(f"thor: {self.procthor.n_houses} houses in {Path(data).name}: "
+                 f"{len(self.procthor.pretraining)} pretrain, "
+                 f"{len(self.procthor.adaptation)} adapt; {len(self._names)} classes")
+
     def class_names(self) -> list[str]:
         return list(self._names)
 
-    def initial_detector(self, workdir: Path) -> Detector:
-        from eal.pretraining import initial_detector
+    def describe(self, house: int) -> str:
+        return f"ProcTHOR house {house} (line {self.procthor.adaptation_line(house)})"
 
-        det = self.config.detector
-        return initial_detector(det, self._names, workdir, self.suite.pretraining_dataset(
-            det.pretrain_frames, det.image_size, self._names, houses=det.pretrain_houses,
-            seed=det.seed, min_objects=det.pretrain_min_objects, progress=self.progress),
-            self.progress)
+    def env(self, house: int, image_size: int) -> ThorEnv:
+        return self.procthor.env(self.procthor.adaptation_line(house), image_size=image_size,
+                                 class_names=self._names)
 
-    def eval_set(self) -> tuple[np.ndarray, list[GroundTruth]]:
-        evals = self.suite.eval_set(self.config.house, self.config.eval_frames,
-                                    self.config.detector.image_size, self._names)
+    def eval_set(self, house: int, n_frames: int,
+                 image_size: int) -> tuple[np.ndarray, list[GroundTruth]]:
+        evals = self.procthor.eval_set(house, n_frames, image_size, self._names)
         return evals.frames, evals.labels
 
-    def collector(self) -> LatticeWalk:
-        self._env = self.suite.env(self.line, image_size=self.config.detector.image_size,
-                                   class_names=self._names)
-        return LatticeWalk(self.config, self._env,
-                           where=f"ProcTHOR house {self.config.house} (line {self.line})")
+    def initial_detector(self, config: RunConfig, workdir: Path,
+                         progress: Callable[[str], None]) -> Detector:
+        from eal.pretraining import initial_detector
+
+        det = config.detector
+        return initial_detector(det, self._names, workdir, self.procthor.pretraining_dataset(
+            det.pretrain_frames, det.image_size, self._names, houses=det.pretrain_houses,
+            seed=det.seed, min_objects=det.pretrain_min_objects, progress=progress),
+            progress)
 
 
-class ThorBackend(Backend):
+class ThorBackend(SimulatorBackend):
     name = "thor"
     default_preset = "thor"
     suite = THOR_SUITE_VERSION
@@ -78,9 +82,10 @@ class ThorBackend(Backend):
     def run_name(self, config: RunConfig) -> str:
         return f"{config.agent}-thor{config.house}"
 
-    def open(self, config: RunConfig, progress: Callable[[str], None]) -> ThorScene:
-        self.check(config)
-        return ThorScene(config, progress)
+    def open_suite(self, config: RunConfig, progress: Callable[[str], None]) -> ThorSuite:
+        suite = ThorSuite(config.data, progress)
+        suite.procthor.adaptation_line(config.house)  # an unknown house is said now
+        return suite
 
 
 BACKEND = ThorBackend()
