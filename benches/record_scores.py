@@ -29,9 +29,9 @@ def main() -> None:
     from tqdm.auto import tqdm
 
     from eal.config import PRESETS
-    from eal.consistency import frame_discrepancy
     from eal.detections import Detections
     from eal.envs.suite import suite_env
+    from eal.prediction_discrepancy import frame_discrepancy
     from eal.pretraining import suite_detector
 
     config = PRESETS["quick"]

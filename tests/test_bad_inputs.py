@@ -235,7 +235,7 @@ def test_cli_refuses_an_unknown_score_or_agent_listing_the_choices(argv, capsys)
     [{"id": 0, "annotations": [{"result": [{"type": "rectanglelabels", "value": {"x": 1}}]}]}],
 ], ids=["tasks of ints", "bbox text", "no bbox", "rectangle without size"])
 def test_malformed_review_corrections_are_input_errors(tmp_path, data):
-    from eal.oracle import import_review
+    from eal.review import import_review
 
     path = tmp_path / "corrected.json"
     path.write_text(json.dumps(data))

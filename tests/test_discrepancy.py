@@ -9,9 +9,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import eal
-from eal.consistency import frame_discrepancy, neighbour_pairs
+from eal.camera import Camera
 from eal.detections import Detections
-from eal.overlap import Camera, action_regions, homography_overlap, homography_regions
+from eal.overlap import action_regions, homography_overlap, homography_regions
+from eal.prediction_discrepancy import frame_discrepancy, neighbour_pairs
 
 import reference
 

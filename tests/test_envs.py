@@ -266,7 +266,8 @@ def test_the_overlap_camera_matches_independent_pinhole_geometry():
     view; after a step forward, a point at the region's edge at the assumed depth stays in
     view."""
     from eal.actions import Action
-    from eal.overlap import Camera, action_regions
+    from eal.camera import Camera
+    from eal.overlap import action_regions
 
     for width, fov in ((640, 90.0), (320, 90.0), (400, 60.0)):
         cam = Camera(width, width, fov, fov)

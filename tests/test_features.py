@@ -10,7 +10,7 @@ import eal
 torch = pytest.importorskip("torch")
 torchvision = pytest.importorskip("torchvision")
 
-from eal.features import BoxEncoder, make_encoder  # noqa: E402
+from eal.box_encoder import BoxEncoder, make_encoder  # noqa: E402
 
 
 def _frames():
@@ -131,7 +131,7 @@ def test_torch_after_mujoco_does_not_crash(tmp_path):
         "env.reset(seed=0)\n"
         "import torch, torchvision\n"
         "torch.use_deterministic_algorithms(True, warn_only=True)\n"
-        "from eal.features import BoxEncoder\n"
+        "from eal.box_encoder import BoxEncoder\n"
         "enc = BoxEncoder(torch.nn.Conv2d(3, 4, 3, stride=16), 16, 'test', normalize=False)\n"
         "print(enc.encode([env.teleport(env.state).rgb], [np.array([[0, 0, 32, 32.0]])])[0]"
         ".shape)\n"

@@ -21,7 +21,7 @@ from eal.envs.replay import (
     load_replay,
     record_house_dataset,
 )
-from eal.oracle import ReviewOracle, ReviewPending, correction_log, export_review, import_review
+from eal.review import ReviewOracle, ReviewPending, correction_log, export_review, import_review
 
 pytest.importorskip("mujoco")
 

@@ -8,9 +8,9 @@ import pytest
 import eal
 from eal.agents import AGENTS, AgentContext
 from eal.agents.baselines import sweep_actions
+from eal.camera import Camera
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
-from eal.overlap import Camera
 from eal.scoring import ScoringContext, score
 from eal.surrogate import ForestSurrogate
 
@@ -214,8 +214,8 @@ def test_random_is_the_runs_generator_in_buffer_order():
 def test_discrepancy_of_consecutive_frames_matches_the_reference(frames):
     """Frames one lattice step apart: each pair's value is the reference's discrepancy in the
     pair's overlap regions (at the scores' thresholds), each frame's the mean of its pairs."""
-    from eal.consistency import neighbour_pairs
     from eal.overlap import action_regions
+    from eal.prediction_discrepancy import neighbour_pairs
 
     preds = [Detections(np.asarray([[x, y, x + s, y + s] for x, y, s, _ in f], float)
                         .reshape(-1, 4), np.asarray([c for *_, c in f], np.int64),

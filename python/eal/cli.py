@@ -12,7 +12,7 @@ __all__ = ["main"]
 
 
 def _run(args: argparse.Namespace) -> int:
-    from eal.oracle import ReviewPending
+    from eal.review import ReviewPending
     from eal.run import resume
 
     try:

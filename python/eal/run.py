@@ -39,7 +39,8 @@ def make_oracle(config: RunConfig, class_names: list[str], run_dir: RunDir):
     OWLv2 proposals, corrected by a person when ``review`` is set."""
     if config.oracle != "owl":
         return None
-    from eal.oracle import OwlOracle, ReviewOracle
+    from eal.oracle import OwlOracle
+    from eal.review import ReviewOracle
 
     owl = OwlOracle(config.owl_weights, class_names, device=config.detector.device)
     return lambda buffer: ReviewOracle(owl, lambda f: buffer.frames[f], class_names,

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from eal._eal import Lattice
-from eal.consistency import frame_discrepancy, pairs_discrepancy
+from eal.camera import Camera
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.overlap import Camera
+from eal.prediction_discrepancy import frame_discrepancy, pairs_discrepancy
 
 __all__ = ["SCORES", "ScoringContext", "score"]
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from eal._eal import Lattice
-from eal.overlap import Camera
+from eal.camera import Camera
 
 __all__ = ["Agent", "AgentContext"]
 

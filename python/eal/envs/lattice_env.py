@@ -10,9 +10,9 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from eal._eal import Lattice
+from eal.camera import Camera
 from eal.envs.protocol import GroundTruth, Observation, StepResult, random_reachable_state
 from eal.errors import InputError
-from eal.overlap import Camera
 
 __all__ = ["LatticeEnvironment"]
 

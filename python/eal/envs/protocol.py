@@ -13,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from eal._eal import Lattice
-from eal.overlap import Camera
+from eal.camera import Camera
 
 __all__ = ["HORIZONS_DEG", "MIN_LABEL_PIXELS", "N_YAW", "Environment", "GroundTruth",
            "Observation", "StepResult", "as_rgb", "min_label_pixels", "random_reachable_state"]

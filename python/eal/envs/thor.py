@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from eal._eal import Lattice
+from eal.camera import Camera
 from eal.envs.lattice_env import LatticeEnvironment
 from eal.envs.protocol import (
     HORIZONS_DEG,
@@ -37,7 +38,6 @@ from eal.envs.protocol import (
     min_label_pixels,
 )
 from eal.errors import EalError, InputError
-from eal.overlap import Camera
 
 __all__ = ["ThorEnv", "controller_class", "event_ground_truth",
            "house_lines", "load_house", "load_houses", "parse_house", "pickupable_types",

@@ -88,9 +88,9 @@ def score_study(run_dir: str | Path, *, round_index: int = 1,
         the top A frames: how much sharper a pool of A would be than one of 3A).
     """
     from eal.config import RunConfig
-    from eal.consistency import frame_discrepancy, paper_thresholds
     from eal.detector import Detector
     from eal.envs.suite import suite_class_names, suite_env
+    from eal.prediction_discrepancy import frame_discrepancy, paper_thresholds
     from eal.scoring import ScoringContext, score
 
     run_dir = Path(run_dir)

@@ -9,13 +9,13 @@ import numpy as np
 
 from eal.agents import AGENTS, AgentContext
 from eal.config import RunConfig
-from eal.consistency import paper_thresholds
 from eal.detections import Detections
 from eal.envs.protocol import Environment, GroundTruth
 from eal.files import write_json
 from eal.frames import FrameStore
 from eal.loop.buffer import CollectionBuffer
 from eal.loop.collector import Shared
+from eal.prediction_discrepancy import paper_thresholds
 from eal.run_dir import RunDir
 from eal.scoring import ScoringContext
 

@@ -6,7 +6,7 @@ Each round the agent appends ``trajectories`` stored trajectories, one at a time
 R = 5 rounds of 10 trajectories of T = 200 steps, A = 20). Consecutive frames of a trajectory
 overlap by homography (ORB + RANSAC), which gives Prediction Discrepancy its pairs and
 regions. The oracle is the dataset's labels, or OWLv2 proposals that a person corrects
-(:mod:`eal.oracle`).
+(:mod:`eal.oracle`, :mod:`eal.review`).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ import numpy as np
 
 from eal.agents.trajectories import TRAJECTORY_AGENTS, SurrogateTrajectories
 from eal.config import RunConfig
-from eal.consistency import paper_thresholds
 from eal.detections import Detections
 from eal.envs.protocol import GroundTruth
 from eal.envs.replay import ReplayDataset, ReplayEnv
@@ -28,6 +27,7 @@ from eal.frames import FrameStore
 from eal.loop.buffer import CollectionBuffer
 from eal.loop.collector import Shared
 from eal.overlap import homography_regions
+from eal.prediction_discrepancy import paper_thresholds
 from eal.run_dir import RunDir
 from eal.scoring import ScoringContext
 

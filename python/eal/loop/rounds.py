@@ -9,11 +9,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from eal.box_encoder import make_encoder
 from eal.config import RunConfig
 from eal.detector import Detector, resolve_device, torch_device, write_yolo_dataset
 from eal.envs.protocol import GroundTruth
 from eal.evaluation import annotated_split, class_entropy, f1_score
-from eal.features import make_encoder
 from eal.files import write_csv, write_json
 from eal.loop.buffer import CollectionBuffer
 from eal.loop.checkpoints import (

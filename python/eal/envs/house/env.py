@@ -16,6 +16,7 @@ import numpy as np
 
 from eal._compat import hide_triton_without_gpu
 from eal._eal import Lattice
+from eal.camera import Camera
 from eal.envs.house.generator import CLASS_NAMES, GRID, House, generate_house
 from eal.envs.house.mjcf import house_xml
 from eal.envs.lattice_env import LatticeEnvironment
@@ -26,7 +27,6 @@ from eal.envs.protocol import (
     min_label_pixels,
 )
 from eal.errors import EalError, InputError
-from eal.overlap import Camera
 
 __all__ = ["HORIZONS_DEG", "HouseEnv", "house_lattice"]
 

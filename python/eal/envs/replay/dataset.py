@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from eal.camera import Camera
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
-from eal.overlap import Camera
 
 __all__ = ["CAMERA_HEIGHTS", "REPLAY_FORMAT", "ROBOT_ACTIONS", "LabelledFrames", "ReplayDataError",
            "ReplayDataset", "RobotLattice", "Trajectory", "image_size"]

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+from eal.camera import Camera
 from eal.envs.protocol import GroundTruth, Observation, StepResult
 from eal.envs.replay.dataset import ReplayDataset, RobotLattice, Trajectory
 from eal.errors import InputError
-from eal.overlap import Camera
 
 __all__ = ["ReplayEnv"]
 

@@ -185,7 +185,8 @@ def export_for_labelling(dataset: str | Path, out: str | Path, *, count: int = 2
     """
     from eal.envs.protocol import GroundTruth
     from eal.envs.replay.validation import load_replay
-    from eal.oracle import OwlOracle, export_review
+    from eal.oracle import OwlOracle
+    from eal.review import export_review
 
     data = load_replay(dataset, require_heldout=False)
     out = Path(out)
@@ -234,7 +235,7 @@ def import_labelling(dataset: str | Path, batch: str | Path, *, labels: str | Pa
         The new ``dataset.json`` table.
     """
     from eal.envs.replay.validation import load_replay
-    from eal.oracle import import_review
+    from eal.review import import_review
 
     if as_set not in ("heldout", "pretrain"):
         raise InputError(f"label: --as must be heldout or pretrain, got {as_set!r}")

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from eal.camera import Camera
 from eal.envs.protocol import GroundTruth
 from eal.envs.replay.dataset import (
     _HEIGHT_ACTIONS,
@@ -26,7 +27,6 @@ from eal.envs.replay.dataset import (
     image_size,
 )
 from eal.errors import InputError
-from eal.overlap import Camera
 
 __all__ = ["load_replay"]
 

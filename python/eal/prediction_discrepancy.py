@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from eal._eal import Lattice, discrepancy_batch
+from eal.camera import Camera
 from eal.detections import Detections, flatten
-from eal.overlap import Camera, action_regions
+from eal.overlap import action_regions
 
 __all__ = ["PAPER_FRAME_WIDTH", "FrameDiscrepancy", "frame_discrepancy", "neighbour_pairs",
            "pairs_discrepancy", "paper_thresholds"]
