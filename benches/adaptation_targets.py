@@ -37,8 +37,8 @@ def main() -> None:
 
     from eal.evaluation import annotated_split
     from eal.experiments.aggregate import interquartile_mean, probability_of_improvement
-    from eal.experiments.report import method_name
     from eal.experiments.runs import find_runs
+    from eal.method_names import method_name
 
     runs = find_runs(args.runs)
     if not runs:

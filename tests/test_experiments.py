@@ -108,7 +108,7 @@ def test_report_on_a_synthetic_results_folder(tmp_path):
 
 
 def test_figure_labels_use_the_papers_names():
-    from eal.experiments.report import method_labels
+    from eal.method_names import method_labels
 
     scores = method_labels(["discrepancy / adaptive", "random / adaptive", "oracle / adaptive"])
     assert scores == {"discrepancy / adaptive": "Prediction Discrepancy",
@@ -121,7 +121,7 @@ def test_figure_labels_use_the_papers_names():
 
 
 def test_comparisons_split_figures_3_and_5():
-    from eal.experiments.report import comparisons
+    from eal.method_names import comparisons
 
     methods = ["count / adaptive", "discrepancy / adaptive", "discrepancy / frontier",
                "discrepancy / random", "oracle / adaptive"]

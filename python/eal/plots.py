@@ -19,7 +19,7 @@ def plot_run(loop: ActiveLearningRounds, out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eal.envs.house.preview import draw_boxes
+    from eal.drawing import draw_boxes
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -31,7 +31,7 @@ def plot_run(loop: ActiveLearningRounds, out: Path) -> list[Path]:
     ax.set_xticks(rounds)  # whole rounds only
     ax.set_xlabel("round (annotation batches)")
     ax.set_ylabel("mAP50 (held-out set)")
-    from eal.experiments.report import method_name
+    from eal.method_names import method_name
 
     ax.set_title(f"{method_name(loop.method)}, {loop.where}")
     ax.grid(alpha=0.3)

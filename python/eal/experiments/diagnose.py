@@ -160,8 +160,8 @@ def diagnose(root: str | Path, out: str | Path | None = None, *, study: bool = F
     (with ``study``: a row per run, score, confidence and region setting; on the runs of
     ``study_score`` only when given) and ``diagnostics.md``, the means per method and round
     and per score and setting. Returns the Markdown file's path."""
-    from eal.experiments.report import method_name
     from eal.experiments.runs import find_runs
+    from eal.method_names import method_name
 
     if not Path(root).is_dir():  # a report's runs.csv lacks what a run folder holds
         raise InputError(f"diagnose: {str(root)!r} is not a folder of runs (diagnose reads "

@@ -31,9 +31,9 @@ import numpy as np
 
 from eal.errors import InputError
 from eal.experiments.aggregate import stratified_bootstrap_ci
-from eal.experiments.report import method_name
 from eal.experiments.runs import Key, RunRecord, find_runs, source_folder
 from eal.files import atomic_write_bytes, markdown_text, write_csv
+from eal.method_names import method_name
 
 __all__ = ["RoundNoise", "execution_noise", "make_repeat_report", "pair_runs"]
 
