@@ -173,7 +173,8 @@ def entropy_score(predictions):
             s = sum(row)
             if s <= 0:
                 continue
-            total -= sum(p / s * math.log(p / s) for p in row if p > 0)
+            # A probability too small to survive the division (a subnormal) counts 0.
+            total -= sum(q * math.log(q) for q in (p / s for p in row) if q > 0)
         out.append(total)
     return out
 

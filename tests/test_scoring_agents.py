@@ -151,7 +151,7 @@ def test_frontier_arrives_facing_the_unseen_space():
 
 # -- One test a score, against tests/reference.py ----------------------------------------------
 
-from hypothesis import given, settings  # noqa: E402
+from hypothesis import example, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 import reference  # noqa: E402
@@ -185,6 +185,7 @@ def test_count_is_the_number_of_boxes(frames):
 
 @settings(max_examples=60, deadline=None)
 @given(_frames())
+@example([(APPLE, [[0.0, 1.0, 1.0, 5e-324]])])  # a subnormal probability
 def test_entropy_sums_each_boxs_class_entropy(frames):
     np.testing.assert_allclose(score("entropy", _ctx(_detections(frames))),
                                reference.entropy_score(frames), atol=1e-9)
