@@ -488,3 +488,26 @@ def test_a_replay_sweep_builds_each_initial_detector_once(tiny, tmp_path, monkey
     configs.append(replace(base, detector=replace(base.detector, image_size=96)))
     _pretrain_once(configs, lambda _: None)
     assert built == [(str(tiny), 640), (str(tiny), 96)]
+
+
+@pytest.mark.slow
+def test_eal_label_prelabels_with_owl_and_reads_the_corrections_back(tiny, tiny_owl, tmp_path):
+    """eal label with OWLv2 weights: the exported tasks carry the model's proposals as
+    pre-annotations, and the file read back (the proposals accepted as they are) becomes
+    the held-out set, its trajectory set aside."""
+    from eal.cli import main
+
+    data = _copy(tiny, tmp_path)
+    batch = tmp_path / "batch"
+    assert main(["label", str(data), "--export", str(batch), "--count", "3",
+                 "--trajectories", "2", "--owl-weights", str(tiny_owl)]) == 0
+    tasks = json.loads((batch / "tasks.json").read_text())
+    assert len(tasks) == 3 and all(t["predictions"][0]["model_version"] == "owlv2"
+                                   for t in tasks)
+    coco = json.loads((batch / "coco.json").read_text())
+    proposed = len(coco["annotations"])
+    (batch / "corrected.json").write_text(json.dumps(coco))  # accepted as proposed
+    assert main(["label", str(data), "--import", str(batch)]) == 0
+    loaded = load_replay(data)
+    assert len(loaded.heldout) == 3 and len(loaded.trajectories) == 3
+    assert sum(len(gt) for gt in loaded.heldout.labels) == proposed
