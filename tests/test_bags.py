@@ -401,9 +401,9 @@ def test_label_exports_frames_and_reads_the_corrections_back(house_walk, tmp_pat
     (batch / "corrected.json").write_text(json.dumps(coco))
     assert main(["label", str(data), "--import", str(batch)]) == 2
     assert "['sofa']" in capsys.readouterr().err
-    coco["annotations"][0]["category_id"] = 0
-    (batch / "corrected.json").write_text(json.dumps(coco))
-    assert main(["label", str(data), "--import", str(batch), "--as", "heldout"]) == 0
+    # Renamed on reading (the check and the import both apply the map), it imports.
+    assert main(["label", str(data), "--import", str(batch), "--as", "heldout",
+                 "--class-map", "sofa=cup"]) == 0
     loaded = load_replay(data)
     assert len(loaded.heldout) == 3 and len(loaded.trajectories) == 1
     meta = json.loads((data / "dataset.json").read_text())

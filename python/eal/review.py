@@ -88,10 +88,12 @@ def export_review(folder: str | Path, frames: Sequence[int], images: Sequence[np
 
 
 def import_review(path: str | Path, frames: Sequence[int], class_names: Sequence[str],
-                  sizes: Sequence[tuple[int, int]]) -> list[GroundTruth]:
+                  sizes: Sequence[tuple[int, int]],
+                  class_map: dict[str, str] | None = None) -> list[GroundTruth]:
     """The corrected labels of ``frames`` from a Label Studio JSON export (a list of tasks
     with ``annotations``; the last one not cancelled counts) or a COCO file (boxes
-    ``[x, y, w, h]``; categories matched by name). ``sizes`` are the frames' ``(W, H)``.
+    ``[x, y, w, h]``; categories matched by name, after ``class_map`` renames them).
+    ``sizes`` are the frames' ``(W, H)``.
 
     Raises :class:`eal.InputError` naming a frame without corrections, an unknown class or a
     malformed box.
@@ -107,7 +109,11 @@ def import_review(path: str | Path, frames: Sequence[int], class_names: Sequence
     size_of = {int(f): s for f, s in zip(frames, sizes, strict=True)}
     seen: set[int] = set()
 
+    rename = class_map or {}
+
     def add(frame: int, box: list[float], name: object, where: str) -> None:
+        if isinstance(name, str):
+            name = rename.get(name, name)
         if name not in index:
             raise InputError(f"review: {where}: unknown class {name!r}")
         w, h = size_of[frame]

@@ -26,10 +26,16 @@ from typing import Any
 from eal.errors import InputError
 from eal.files import read_json, read_json_table
 
-__all__ = ["LOCK_NAME", "RunDir", "RunLock", "method_of"]
+__all__ = ["LOCK_NAME", "RunDir", "RunLock", "holds_rounds", "method_of"]
 
 LOCK_NAME = ".lock"
 """The file a run holds locked while it writes its folder."""
+
+
+def holds_rounds(metrics: list, rounds: int) -> bool:
+    """Whether a run's metrics rows hold rounds 0 to ``rounds``: what "finished" means
+    (for reports and sweeps alike)."""
+    return len(metrics) >= rounds + 1
 
 
 def method_of(config: dict[str, Any]) -> str:
@@ -186,7 +192,7 @@ class RunDir:
                 rounds = int(self.read_config()["rounds"])
             except (InputError, KeyError, TypeError, ValueError):
                 return False
-        return len(metrics) >= rounds + 1
+        return holds_rounds(metrics, rounds)
 
     def lock(self) -> RunLock:
         """Exclusive ownership while a run writes (a context manager)."""

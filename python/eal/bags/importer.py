@@ -101,10 +101,10 @@ def _camera_chain(poses: _Poses, options: BagImportOptions, image_frame: str,
     camera = (options.camera_frame or image_frame or "").lstrip("/")
     if poses.pose_frames is not None:
         world = options.world_frame or poses.pose_frames[0]
-        if camera and camera in tree.reachable(world):
+        # A named camera frame must connect (chain raises, naming the frames); the images'
+        # own frame may not, and then the pose message's child stands in for it.
+        if options.camera_frame is not None or (camera and camera in tree.reachable(world)):
             return tree.chain(world, camera), world, camera
-        if options.camera_frame is not None:
-            return tree.chain(world, camera), world, camera  # raises, naming the frames
         child = poses.pose_frames[1]
         notes.append(f"no TF from {child!r} to the camera frame {camera or '(none)'!r}: the "
                      f"camera's pose is taken as {child!r}'s")
@@ -260,8 +260,7 @@ def _import(reader, bag: Path, root: Path, options: BagImportOptions, names: lis
     with tqdm(total=small, desc="reading poses", unit="msg", disable=not progress) as bar:
         poses = _first_pass(reader, pose_topic or "", tf_topics, info_topic,
                             options.split_topic, bar)
-    if pose_topic is not None and not len(poses.tree.tracks.get(poses.pose_frames or ("", ""),
-                                                                [])):
+    if pose_topic is not None and poses.pose_frames is None:  # set by its first message
         raise BagImportError(f"import-bag: pose topic {pose_topic!r} holds no messages")
     notes: list[str] = []
     tolerance_ns = round(options.tolerance_s * 1e9)

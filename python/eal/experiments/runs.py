@@ -1,6 +1,7 @@
-r"""The runs an experiment's reports read: every finished run below a folder (through
-:class:`eal.RunDir`) or in a report's ``runs.csv``, as :class:`RunRecord`\ s; the metrics'
-ranges, each run's settings fingerprint, and the checks that runs compared are comparable."""
+r"""The runs an experiment's reports read: every finished run below a folder (finished as
+:func:`eal.run_dir.holds_rounds` defines it) or in a report's ``runs.csv``, as
+:class:`RunRecord`\ s; the metrics' ranges, each run's settings fingerprint, and the checks
+that runs compared are comparable."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from eal.errors import InputError
 from eal.files import csv_value, read_json, write_csv
-from eal.run_dir import RunDir, method_of
+from eal.run_dir import holds_rounds, method_of
 
 __all__ = [
     "METRIC_RANGES",
@@ -147,7 +148,7 @@ def find_runs(root: Path) -> list[RunRecord]:
                     and isinstance(metrics.get("rounds", []), list)
                     and all(isinstance(m, dict) for m in metrics.get("rounds", []))):
                 raise TypeError("a JSON object of rounds")
-            if not RunDir(metrics_path.parent).finished(int(config.get("rounds", 0))):
+            if not holds_rounds(metrics.get("rounds", []), int(config.get("rounds", 0))):
                 continue  # unfinished: left out
             rounds = metrics["rounds"]
             for k, row in enumerate(rounds):

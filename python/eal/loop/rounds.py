@@ -82,8 +82,9 @@ class ActiveLearningRounds:
         device = torch_device(resolve_device(config.detector.device)[0])
         self.encoder = make_encoder(config.resnet_weights, detector.detection_model,
                                     config.detector.model, device=device)
-        collector.bind(Shared(config, detector, self.buffer, self.annotated, self.rng,
-                              self._scores, progress))
+        self.shared = Shared(config, detector, self.buffer, self.annotated, self.rng,
+                             self._scores, progress)
+        collector.bind(self.shared)
         labeller = oracle(self.buffer) if oracle is not None else collector.ground_truth
         self.answers = OracleAnswers(self.run_dir, labeller, collector.frame_record,
                                      len(detector.class_names), progress)
@@ -98,9 +99,6 @@ class ActiveLearningRounds:
         return self.collector.where
 
     # ------------------------------------------------------------------ helpers
-
-    def _unannotated(self) -> list[int]:
-        return [f for f in range(len(self.buffer)) if f not in self.annotated]
 
     def _truths(self, frames: list[int]) -> list[GroundTruth]:
         """Ground truth of buffer frames, for the Oracle score only (never for agents)."""
@@ -165,7 +163,7 @@ class ActiveLearningRounds:
         times["collect"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        candidates = self._unannotated()
+        candidates = self.shared.unannotated()
         scores = self._scores(candidates)
         selection = select(candidates, scores, list(self.annotated), self._objects,
                            cfg.annotations, pool_factor=cfg.pool_factor,

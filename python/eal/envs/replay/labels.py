@@ -112,14 +112,13 @@ def read_label_file(path: Path, class_map: dict[str, str] | None = None
     return out
 
 
-def label_names(path: Path, class_map: dict[str, str] | None = None, *,
-                used_only: bool = False) -> list[str]:
-    """The class names of a label file, in order: a COCO file's categories first (unless
-    ``used_only``), then the names its boxes use."""
+def label_names(path: Path, class_map: dict[str, str] | None = None) -> list[str]:
+    """The class names of a label file, in order: a COCO file's categories first, then the
+    names its boxes use."""
     data = read_json(Path(path)) if Path(path).is_file() else None
     names: list[str] = []
     rename = class_map or {}
-    if not used_only and isinstance(data, dict) and isinstance(data.get("categories"), list):
+    if isinstance(data, dict) and isinstance(data.get("categories"), list):
         names += [rename.get(c.get("name"), c.get("name")) for c in data["categories"]
                   if isinstance(c, dict) and isinstance(c.get("name"), str)]
     for image in read_label_file(Path(path), class_map):
@@ -127,10 +126,12 @@ def label_names(path: Path, class_map: dict[str, str] | None = None, *,
     return list(dict.fromkeys(names))
 
 
-def _checked(images: list[LabelledImage], names: Sequence[str], path: Path) -> None:
+def _checked(images: list[LabelledImage], names: Sequence[str], path: Path,
+             what: str = "labels") -> None:
+    """Every class name the images' boxes use that ``names`` lacks, listed in one error."""
     unknown = sorted({str(n) for im in images for n, _ in im.boxes if n not in names})
     if unknown:
-        raise InputError(f"labels: {str(path)!r} names class(es) the dataset does not know: "
+        raise InputError(f"{what}: {str(path)!r} names class(es) the dataset does not know: "
                          f"{unknown}; the dataset's classes are {list(names)} (rename with "
                          f"--class-map OLD=NEW)")
 
@@ -249,14 +250,11 @@ def import_labelling(dataset: str | Path, batch: str | Path, *, labels: str | Pa
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"label: {str(batch)!r} is not an `eal label --export` folder "
                          f"(selection.json: {err})") from err
-    used = label_names(labels, class_map, used_only=True) if labels.is_file() else []
-    unknown = sorted(set(used) - set(data.class_names))
-    if unknown:
-        raise InputError(f"label: {str(labels)!r} names class(es) the dataset does not know: "
-                         f"{unknown}; the dataset's classes are {data.class_names}")
+    if labels.is_file():
+        _checked(read_label_file(labels, class_map), data.class_names, labels, "label")
     size = (data.camera.width, data.camera.height)
     corrected = import_review(labels, list(range(len(frames))), data.class_names,
-                              [size] * len(frames))
+                              [size] * len(frames), class_map)
     root = data.root
     for rel in frames:
         if not (root / rel).resolve().is_relative_to(root.resolve()) \
