@@ -43,15 +43,35 @@ impl Kind {
     }
 }
 
+/// An element type the binding reads, with the dtype family it accepts: the dtype follows from
+/// the type a kernel reads, so that a call cannot ask for one and read another.
+pub trait Readable: Element {
+    /// The dtype read and the dtypes accepted for it.
+    const KIND: Kind;
+}
+
+impl Readable for f64 {
+    const KIND: Kind = Kind::F64;
+}
+impl Readable for f32 {
+    const KIND: Kind = Kind::F32;
+}
+impl Readable for i64 {
+    const KIND: Kind = Kind::I64;
+}
+impl Readable for bool {
+    const KIND: Kind = Kind::Bool;
+}
+
 /// A C-contiguous read-only view of a private copy of `obj` as `T` (no other reference to it
 /// exists, so no Python thread can change it while a kernel reads it without the GIL), with
 /// `shape` checked when given (`None` entries accept any length).
-pub fn array<'py, T: Element>(
+pub fn array<'py, T: Readable>(
     obj: &Bound<'py, PyAny>,
     argument: &str,
-    kind: Kind,
     shape: Option<&[Option<usize>]>,
 ) -> PyResult<PyReadonlyArrayDyn<'py, T>> {
+    let kind = T::KIND;
     let py = obj.py();
     let np = NUMPY
         .get_or_try_init(py, || py.import("numpy").map(Bound::unbind))?

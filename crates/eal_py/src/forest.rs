@@ -4,7 +4,7 @@ use eal_core::forest::{Forest as CoreForest, ForestParams, GridFeature, MeanStd}
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use crate::convert::{self, Kind};
+use crate::convert;
 use crate::error::{input_error, run_detached};
 
 /// The most axes `predict_grid` returns (numpy 1.x allows 32 dimensions).
@@ -62,9 +62,9 @@ impl Forest {
         seed: Option<&Bound<'_, PyAny>>,
         threads: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let x = convert::array::<f64>(x, "x", Kind::F64, Some(&[None, None]))?;
+        let x = convert::array::<f64>(x, "x", Some(&[None, None]))?;
         let n = x.shape()[0];
-        let y = convert::array::<f64>(y, "y", Kind::F64, Some(&[Some(n)]))?;
+        let y = convert::array::<f64>(y, "y", Some(&[Some(n)]))?;
         let defaults = ForestParams::default();
         let params = ForestParams {
             n_trees: optional_count(py, n_trees, "n_trees")?.unwrap_or(defaults.n_trees),
@@ -156,9 +156,7 @@ impl Forest {
         let views = values
             .iter()
             .enumerate()
-            .map(|(f, v)| {
-                convert::array::<f64>(v, &format!("values[{f}]"), Kind::F64, Some(&[None]))
-            })
+            .map(|(f, v)| convert::array::<f64>(v, &format!("values[{f}]"), Some(&[None])))
             .collect::<PyResult<Vec<_>>>()?;
         let mut features = Vec::with_capacity(axes.len());
         for (&axis, view) in axes.iter().zip(&views) {
@@ -184,11 +182,6 @@ impl Forest {
 
 impl Forest {
     fn rows<'py>(&self, x: &Bound<'py, PyAny>) -> PyResult<numpy::PyReadonlyArrayDyn<'py, f64>> {
-        convert::array::<f64>(
-            x,
-            "x",
-            Kind::F64,
-            Some(&[None, Some(self.inner.n_features())]),
-        )
+        convert::array::<f64>(x, "x", Some(&[None, Some(self.inner.n_features())]))
     }
 }

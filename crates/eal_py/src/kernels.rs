@@ -3,10 +3,10 @@
 use eal_core::ccms::{self as core_ccms, Objects};
 use eal_core::discrepancy::{self as core_disc, Buffer, Detections, Ignore, Rect};
 use eal_core::kmedoids as core_kmedoids;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use crate::convert::{self, Kind};
+use crate::convert;
 use crate::error::{input_error, run_detached};
 
 /// Two numpy arrays returned together.
@@ -19,8 +19,30 @@ fn rects(data: &[f64]) -> &[Rect] {
     chunks
 }
 
+/// Boxes and their classes, as every discrepancy kernel reads them: float `(N, 4)` pixel boxes
+/// and int `(N,)` classes (the lengths are checked by the core against each other).
+type BoxArrays<'py> = (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, i64>);
+
+fn boxes_arg<'py>(
+    boxes: &Bound<'py, PyAny>,
+    classes: &Bound<'py, PyAny>,
+    [boxes_name, classes_name]: [&str; 2],
+) -> PyResult<BoxArrays<'py>> {
+    Ok((
+        convert::array::<f64>(boxes, boxes_name, Some(&[None, Some(4)]))?,
+        convert::array::<i64>(classes, classes_name, Some(&[None]))?,
+    ))
+}
+
+fn detections<'a>((boxes, classes): &'a BoxArrays<'_>) -> Detections<'a> {
+    Detections {
+        boxes: rects(convert::slice(boxes)),
+        classes: convert::slice(classes),
+    }
+}
+
 fn rect_arg(obj: &Bound<'_, PyAny>, argument: &str) -> PyResult<Rect> {
-    let view = convert::array::<f64>(obj, argument, Kind::F64, Some(&[Some(4)]))?;
+    let view = convert::array::<f64>(obj, argument, Some(&[Some(4)]))?;
     let s = convert::slice(&view);
     Ok([s[0], s[1], s[2], s[3]])
 }
@@ -72,23 +94,14 @@ pub fn discrepancy(
     min_size: Option<&Bound<'_, PyAny>>,
     border: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<u32> {
-    let ba = convert::array::<f64>(boxes_a, "boxes_a", Kind::F64, Some(&[None, Some(4)]))?;
-    let ca = convert::array::<i64>(classes_a, "classes_a", Kind::I64, Some(&[None]))?;
-    let bb = convert::array::<f64>(boxes_b, "boxes_b", Kind::F64, Some(&[None, Some(4)]))?;
-    let cb = convert::array::<i64>(classes_b, "classes_b", Kind::I64, Some(&[None]))?;
+    let frame_a = boxes_arg(boxes_a, classes_a, ["boxes_a", "classes_a"])?;
+    let frame_b = boxes_arg(boxes_b, classes_b, ["boxes_b", "classes_b"])?;
     let (ra, rb) = (
         rect_arg(region_a, "region_a")?,
         rect_arg(region_b, "region_b")?,
     );
     let ignore = ignore_arg(py, min_size, border)?;
-    let a = Detections {
-        boxes: rects(convert::slice(&ba)),
-        classes: convert::slice(&ca),
-    };
-    let b = Detections {
-        boxes: rects(convert::slice(&bb)),
-        classes: convert::slice(&cb),
-    };
+    let (a, b) = (detections(&frame_a), detections(&frame_b));
     run_detached(py, || core_disc::pair(&a, &b, &ra, &rb, ignore))
 }
 
@@ -118,17 +131,17 @@ pub fn discrepancy_batch<'py>(
     border: Option<&Bound<'_, PyAny>>,
     frame_size: Option<(f64, f64)>,
 ) -> PyResult<ArrayPair<'py, i64, f64>> {
-    let boxes = convert::array::<f64>(boxes, "boxes", Kind::F64, Some(&[None, Some(4)]))?;
-    let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
-    let offsets = convert::array::<i64>(offsets, "offsets", Kind::I64, Some(&[None]))?;
-    let pairs = convert::array::<i64>(pairs, "pairs", Kind::I64, Some(&[None, Some(2)]))?;
+    let all = boxes_arg(boxes, classes, ["boxes", "classes"])?;
+    let offsets = convert::array::<i64>(offsets, "offsets", Some(&[None]))?;
+    let pairs = convert::array::<i64>(pairs, "pairs", Some(&[None, Some(2)]))?;
     let p = pairs.shape()[0];
-    let ra = convert::array::<f64>(regions_a, "regions_a", Kind::F64, Some(&[Some(p), Some(4)]))?;
-    let rb = convert::array::<f64>(regions_b, "regions_b", Kind::F64, Some(&[Some(p), Some(4)]))?;
+    let ra = convert::array::<f64>(regions_a, "regions_a", Some(&[Some(p), Some(4)]))?;
+    let rb = convert::array::<f64>(regions_b, "regions_b", Some(&[Some(p), Some(4)]))?;
     let ignore = ignore_arg(py, min_size, border)?;
+    let Detections { boxes, classes } = detections(&all);
     let buffer = Buffer {
-        boxes: rects(convert::slice(&boxes)),
-        classes: convert::slice(&classes),
+        boxes,
+        classes,
         offsets: convert::slice(&offsets),
     };
     let (pair_list, _) = convert::slice(&pairs).as_chunks::<2>();
@@ -162,11 +175,11 @@ pub fn ccms<'py>(
     min_score: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let min_score = optional_number(py, min_score, "min_score", 0.05)? as f32;
-    let classes = convert::array::<i64>(classes, "classes", Kind::I64, Some(&[None]))?;
+    let classes = convert::array::<i64>(classes, "classes", Some(&[None]))?;
     let n = classes.len();
-    let scores = convert::array::<f32>(scores, "scores", Kind::F32, Some(&[Some(n)]))?;
-    let features = convert::array::<f32>(features, "features", Kind::F32, Some(&[Some(n), None]))?;
-    let offsets = convert::array::<i64>(offsets, "offsets", Kind::I64, Some(&[None]))?;
+    let scores = convert::array::<f32>(scores, "scores", Some(&[Some(n)]))?;
+    let features = convert::array::<f32>(features, "features", Some(&[Some(n), None]))?;
+    let offsets = convert::array::<i64>(offsets, "offsets", Some(&[None]))?;
     let m = offsets.len().saturating_sub(1);
     let objects = Objects {
         classes: convert::slice(&classes),
@@ -194,7 +207,7 @@ pub fn kmedoids<'py>(
     seed: Option<&Bound<'py, PyAny>>,
     max_iter: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<ArrayPair<'py, i64, i64>> {
-    let sim = convert::array::<f32>(similarity, "similarity", Kind::F32, Some(&[None, None]))?;
+    let sim = convert::array::<f32>(similarity, "similarity", Some(&[None, None]))?;
     let (m, m2) = (sim.shape()[0], sim.shape()[1]);
     if m != m2 {
         return Err(input_error(
@@ -211,7 +224,7 @@ pub fn kmedoids<'py>(
         None => Vec::new(),
         Some(f) if f.is_none() => Vec::new(),
         Some(f) => {
-            let view = convert::array::<i64>(f, "fixed", Kind::I64, Some(&[None]))?;
+            let view = convert::array::<i64>(f, "fixed", Some(&[None]))?;
             convert::slice(&view)
                 .iter()
                 .map(|&v| {

@@ -6,7 +6,7 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyString;
 
-use crate::convert::{self, Kind};
+use crate::convert;
 use crate::error::{input_error, run_detached, to_py};
 
 type StateTuple = (usize, usize, usize, usize);
@@ -73,7 +73,7 @@ impl Lattice {
         n_yaw: Option<&Bound<'_, PyAny>>,
         n_pitch: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let mask = convert::array::<bool>(reachable, "reachable", Kind::Bool, Some(&[None, None]))?;
+        let mask = convert::array::<bool>(reachable, "reachable", Some(&[None, None]))?;
         let (h, w) = (mask.shape()[0], mask.shape()[1]);
         let n_yaw = match n_yaw {
             Some(v) => convert::count(py, v, "n_yaw")?,
@@ -204,7 +204,7 @@ impl Lattice {
         py: Python<'py>,
         indices: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
-        let view = convert::array::<i64>(indices, "indices", Kind::I64, Some(&[None]))?;
+        let view = convert::array::<i64>(indices, "indices", Some(&[None]))?;
         let mut out = Vec::with_capacity(view.len() * 4);
         for &flat in convert::slice(&view) {
             let s = self
@@ -222,7 +222,7 @@ impl Lattice {
         py: Python<'py>,
         states: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let view = convert::array::<i64>(states, "states", Kind::I64, Some(&[None, Some(4)]))?;
+        let view = convert::array::<i64>(states, "states", Some(&[None, Some(4)]))?;
         let data = convert::slice(&view);
         let out = data
             .chunks_exact(4)
@@ -345,7 +345,6 @@ pub fn plan(
     let ucb = convert::array::<f64>(
         ucb,
         "ucb",
-        Kind::F64,
         Some(&[
             Some(l.height()),
             Some(l.width()),
@@ -356,7 +355,6 @@ pub fn plan(
     let visited = convert::array::<bool>(
         visited,
         "visited",
-        Kind::Bool,
         Some(&[Some(l.height()), Some(l.width())]),
     )?;
     let start = lattice.state_arg(start, "start")?;
@@ -381,7 +379,7 @@ pub fn plan(
             seed,
         },
         Some(c) => {
-            let view = convert::array::<i64>(c, "candidates", Kind::I64, Some(&[None, Some(4)]))?;
+            let view = convert::array::<i64>(c, "candidates", Some(&[None, Some(4)]))?;
             let list = convert::slice(&view)
                 .chunks_exact(4)
                 .map(|s| l.checked_index([s[0], s[1], s[2], s[3]]))
