@@ -229,3 +229,28 @@ def test_the_cli_offers_exactly_the_scores_and_agents_there_are():
     finally:
         argparse.ArgumentParser.parse_args = real
     assert seen == {"score": set(SCORES), "agent": set(AGENTS)}
+
+
+def test_each_config_section_is_checked_by_the_module_that_owns_it():
+    from eal.config import PRESETS, SECTION_CHECKS, SECTIONS
+
+    owners = {"selection": "eal.selection", "agent": "eal.agents", "env": "eal.backends.registry",
+              "oracle": "eal.oracle"}
+    assert {check.__module__ for check in SECTION_CHECKS.values()} == set(owners.values())
+    for section, check in SECTION_CHECKS.items():
+        assert check.__module__ == owners[section]
+        # Each check takes exactly its section's settings, by their flat names.
+        quick = {name: getattr(PRESETS["quick"], name) for name in SECTIONS[section].values()}
+        check(**quick)  # the preset passes its own section
+        with pytest.raises(TypeError):
+            check(**quick, not_a_setting=1)
+    # Every section but the budget (the run's own, checked in eal.config) has its owner.
+    assert set(SECTION_CHECKS) == set(SECTIONS) - {"budget"}
+    # An owner's check refuses what the whole configuration refuses, with the same words.
+    from eal.agents import check_settings
+
+    agent = {name: getattr(PRESETS["quick"], name) for name in SECTIONS["agent"].values()}
+    with pytest.raises(eal.InputError, match="kappa must be a finite number >= 0"):
+        check_settings(**{**agent, "kappa": -1.0})
+    with pytest.raises(eal.InputError, match="kappa must be a finite number >= 0"):
+        PRESETS["quick"].__class__(**{**PRESETS["quick"].__dict__, "kappa": -1.0})

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -13,12 +12,14 @@ try:
 except ImportError:  # pragma: no cover - Python 3.10: the same parser as a package
     import tomli as tomllib
 
-from eal.agents import AGENTS
-from eal.backends.registry import backend_names
+from eal.agents import check_settings as check_agent
+from eal.backends.registry import check_settings as check_env
+from eal.checks import check_count
 from eal.detector import DetectorConfig
 from eal.errors import InputError
-from eal.scoring import SCORES
-from eal.surrogate import SURROGATES
+from eal.oracle import ORACLES
+from eal.oracle import check_settings as check_oracle
+from eal.selection import check_settings as check_selection
 
 __all__ = ["ADDED_SETTINGS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "SECTIONS", "RunConfig",
            "apply_settings", "from_sections", "load_config", "read_settings",
@@ -26,7 +27,27 @@ __all__ = ["ADDED_SETTINGS", "ORACLES", "PRESETS", "QUICK_DETECTOR", "SECTIONS",
 
 RUN_RECORD_KEYS = ("suite", "initial_detector")
 """What a run's ``config.json`` records beside its settings (not settings themselves)."""
-ORACLES = ("ground-truth", "owl")
+
+SECTIONS: dict[str, dict[str, str]] = {
+    "budget": {"rounds": "rounds", "steps": "steps", "annotations": "annotations",
+               "eval_frames": "eval_frames", "trajectories": "trajectories"},
+    "selection": {"score": "score", "pool_factor": "pool_factor",
+                  "resnet_weights": "resnet_weights"},
+    "agent": {"name": "agent", "candidates": "candidates", "kappa": "kappa",
+              "forest_trees": "forest_trees", "surrogate": "surrogate"},
+    "env": {"name": "env", "data": "data", "house": "house", "any_house": "any_house"},
+    "oracle": {"name": "oracle", "owl_weights": "owl_weights", "review": "review"},
+}
+"""A configuration's tables (``[budget]``, ``[selection]``, ``[agent]``, ``[env]``,
+``[oracle]``, beside ``[detector]`` and the top-level ``seed``): section key -> the setting
+it is. The flat keys (``rounds = 3``, ``agent = "frontier"``, as ``config.json`` holds them)
+still work; a section given as a table is read into them."""
+
+SECTION_CHECKS = {"selection": check_selection, "agent": check_agent, "env": check_env,
+                  "oracle": check_oracle}
+"""Each section's check, by the module that owns the section (the detector's is
+:class:`eal.detector.DetectorConfig`'s own); each takes the section's settings by their flat
+names and raises :class:`eal.InputError`."""
 
 
 @dataclass(frozen=True)
@@ -88,45 +109,16 @@ class RunConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
     def __post_init__(self) -> None:
-        ints = {"rounds": 1, "steps": 1, "annotations": 1, "eval_frames": 1, "pool_factor": 1,
-                "candidates": 1, "forest_trees": 1, "house": 0, "seed": 0, "trajectories": 1}
-        for name, low in ints.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise InputError(f"config: {name} must be an int >= {low}, got {value!r}")
+        # The budget and the seed are the run's own; every other section is checked by the
+        # module that owns it (SECTION_CHECKS), by the settings' flat names.
+        for name in ("rounds", "steps", "annotations", "eval_frames", "trajectories"):
+            check_count(name, getattr(self, name), 1, BUDGET_CAPS.get(name))
+        check_count("seed", self.seed, 0)
         if self.annotations > self.steps:
             raise InputError(f"config: annotations ({self.annotations}) must not exceed steps "
                              f"({self.steps}) (A < T)")
-        if self.score not in SCORES:
-            raise InputError(f"config: score must be one of {sorted(SCORES)}, got {self.score!r}")
-        if self.surrogate not in SURROGATES:
-            raise InputError(f"config: surrogate must be one of {list(SURROGATES)}, got "
-                             f"{self.surrogate!r}")
-        if self.agent not in AGENTS:
-            raise InputError(f"config: agent must be one of {sorted(AGENTS)}, got {self.agent!r}")
-        for name, cap in CAPS.items():
-            if getattr(self, name) > cap:
-                raise InputError(f"config: {name} must be at most {cap:,}, got "
-                                 f"{getattr(self, name)!r}")
-        if (isinstance(self.kappa, bool) or not isinstance(self.kappa, int | float)
-                or not math.isfinite(self.kappa) or self.kappa < 0):
-            raise InputError(f"config: kappa must be a finite number >= 0, got {self.kappa!r}")
-        # The registry's names (a leaf module): a configuration does not import the backends.
-        if self.env not in backend_names():
-            raise InputError(f"config: env must be one of {list(backend_names())}, got "
-                             f"{self.env!r}")
-        if self.data is not None and not Path(self.data).exists():
-            raise InputError(f"config: data {self.data!r} does not exist")
-        if self.oracle not in ORACLES:
-            raise InputError(f"config: oracle must be one of {list(ORACLES)}, got "
-                             f"{self.oracle!r}")
-        if self.oracle == "owl" and not (self.owl_weights and Path(self.owl_weights).is_dir()):
-            raise InputError(f"config: oracle 'owl' needs owl_weights, a local OWLv2 folder; "
-                             f"got {self.owl_weights!r}")
-        if self.review and self.oracle != "owl":
-            raise InputError("config: review corrects OWLv2 proposals: it needs oracle 'owl'")
-        if self.resnet_weights is not None and not Path(self.resnet_weights).is_file():
-            raise InputError(f"config: resnet_weights {self.resnet_weights!r} does not exist")
+        for section, check in SECTION_CHECKS.items():
+            check(**{name: getattr(self, name) for name in SECTIONS[section].values()})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -167,12 +159,9 @@ def without_added_defaults(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-CAPS = {"forest_trees": 10_000, "candidates": 100_000, "rounds": 10_000,
-        "steps": 1_000_000, "annotations": 1_000_000, "eval_frames": 1_000_000,
-        "pool_factor": 1_000, "trajectories": 1_000_000}
-"""Upper bounds of the count settings: far above any experiment, low enough that a typo
-(``forest_trees = 1099511627776``) is an error at load instead of an allocation that
-aborts the process minutes later."""
+BUDGET_CAPS = {"rounds": 10_000, "steps": 1_000_000, "annotations": 1_000_000,
+               "eval_frames": 1_000_000, "trajectories": 1_000_000}
+"""Upper bounds of the budget's counts (:func:`eal.checks.check_count`)."""
 
 
 QUICK_DETECTOR = DetectorConfig(
@@ -221,21 +210,6 @@ PRESETS: dict[str, RunConfig] = {
 # ``eal run --env thor --houses FILE``), adaptation house 0 of its last 10 (docs/thor.md).
 PRESETS["thor"] = replace(PRESETS["paper"], env="thor", house=0)
 
-
-SECTIONS: dict[str, dict[str, str]] = {
-    "budget": {"rounds": "rounds", "steps": "steps", "annotations": "annotations",
-               "eval_frames": "eval_frames", "trajectories": "trajectories"},
-    "selection": {"score": "score", "pool_factor": "pool_factor",
-                  "resnet_weights": "resnet_weights"},
-    "agent": {"name": "agent", "candidates": "candidates", "kappa": "kappa",
-              "forest_trees": "forest_trees", "surrogate": "surrogate"},
-    "env": {"name": "env", "data": "data", "house": "house", "any_house": "any_house"},
-    "oracle": {"name": "oracle", "owl_weights": "owl_weights", "review": "review"},
-}
-"""A configuration's tables (``[budget]``, ``[selection]``, ``[agent]``, ``[env]``,
-``[oracle]``, beside ``[detector]`` and the top-level ``seed``): section key -> the setting
-it is. The flat keys (``rounds = 3``, ``agent = "frontier"``, as ``config.json`` holds them)
-still work; a section given as a table is read into them."""
 
 
 def from_sections(settings: dict[str, Any], where: str) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """The foundation-model oracle of the real-robot path: :class:`OwlOracle`, OWLv2 (through
 ``transformers``, ``pip install '.[owl]'``) with one text query per class name, from weights
 in a local folder (``save_pretrained`` layout: they cannot be downloaded here). A person
-corrects its proposals through :mod:`eal.review`.
+corrects its proposals through :mod:`eal.review`. The ``[oracle]`` section of a configuration
+is checked here (:func:`check_settings`).
 """
 
 from __future__ import annotations
@@ -11,11 +12,31 @@ from pathlib import Path
 
 import numpy as np
 
+from eal.checks import check_choice
 from eal.envs.protocol import GroundTruth, as_rgb
 from eal.errors import InputError
 from eal.evaluation import iou_matrix
 
-__all__ = ["OwlOracle"]
+__all__ = ["ORACLES", "OwlOracle", "check_settings"]
+
+ORACLES = ("ground-truth", "owl")
+"""The oracles a configuration may name: the environment's labels, or OWLv2 proposals."""
+
+
+def check_settings(*, oracle: str, owl_weights: str | None, review: bool) -> None:
+    """A configuration's ``[oracle]`` section (``name``, ``owl_weights``, ``review``), by the
+    settings' flat names.
+
+    Raises:
+        InputError: an unknown oracle, ``owl`` without a local OWLv2 folder, ``review``
+            without ``owl``.
+    """
+    check_choice("oracle", oracle, ORACLES)
+    if oracle == "owl" and not (owl_weights and Path(owl_weights).is_dir()):
+        raise InputError(f"config: oracle 'owl' needs owl_weights, a local OWLv2 folder; "
+                         f"got {owl_weights!r}")
+    if review and oracle != "owl":
+        raise InputError("config: review corrects OWLv2 proposals: it needs oracle 'owl'")
 
 
 class OwlOracle:

@@ -17,9 +17,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from eal._eal import ccms, kmedoids
+from eal.checks import check_choice, check_count, check_path
 from eal.errors import InputError
 
-__all__ = ["FrameObjects", "Selection", "select", "stage_one"]
+__all__ = ["FrameObjects", "Selection", "check_settings", "select", "stage_one"]
+
+
+def check_settings(*, score: str, pool_factor: int, resnet_weights: str | None) -> None:
+    """A configuration's ``[selection]`` section (``score``, ``pool_factor``,
+    ``resnet_weights``), by the settings' flat names.
+
+    Raises:
+        InputError: an unknown score, a pool factor out of ``1..1000``, CCMS feature weights
+            that are not a file.
+    """
+    from eal.scoring import SCORES  # the scores' names: stage one ranks by one of them
+
+    check_choice("score", score, SCORES)
+    check_count("pool_factor", pool_factor, 1, 1_000)
+    check_path("resnet_weights", resnet_weights, "file")
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,14 @@
-"""The backends' names: the built-in ones and those registered at run time. A leaf module
-(it imports nothing of eal), so that a configuration can check its ``env`` against it
-without importing the backends themselves."""
+"""The backends' names, the built-in ones and those registered at run time, and the check of
+a configuration's ``[env]`` section. It imports only the shared checks, so that a
+configuration can check its ``env`` without importing the backends themselves."""
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["BUILTIN", "REGISTERED", "backend_names"]
+from eal.checks import check_choice, check_count, check_path
+
+__all__ = ["BUILTIN", "REGISTERED", "backend_names", "check_settings"]
 
 BUILTIN: dict[str, str] = {
     "house": "eal.backends.house",
@@ -22,3 +24,17 @@ REGISTERED: dict[str, Any] = {}
 def backend_names() -> tuple[str, ...]:
     """Every backend a configuration's ``env`` may name."""
     return tuple(dict.fromkeys([*BUILTIN, *REGISTERED]))
+
+
+def check_settings(*, env: str, data: str | None, house: int, any_house: bool) -> None:
+    """A configuration's ``[env]`` section (``name``, ``data``, ``house``, ``any_house``), by
+    the settings' flat names. What a house index means is the backend's (a suite seed, an
+    index into a ProcTHOR file's adaptation houses): it checks the range when it opens.
+
+    Raises:
+        InputError: an unknown backend, a ``data`` path that does not exist, a negative house.
+    """
+    del any_house  # a bool (the file check); its meaning is the house backend's
+    check_choice("env", env, backend_names())
+    check_path("data", data)
+    check_count("house", house, 0)
