@@ -37,6 +37,8 @@ OPTIONS = {
     # Rehearsal of the pretraining set (the shipped detector's: 64 houses x 30 frames).
     "rehearsal0.5": {"retrain_rehearsal": 0.5},
     "rehearsal1": {"retrain_rehearsal": 1.0},
+    # The classification loss leaves out the classes the annotations miss.
+    "ignore-absent": {"retrain_ignore_absent_classes": True},
 }
 DEFAULT_OPTIONS = ["lr0.01-e20-freeze10", "lr0.005-e20-freeze10", "lr0.01-e10-freeze10"]
 

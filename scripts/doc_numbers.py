@@ -23,6 +23,7 @@ import json
 import math
 import re
 import sys
+from functools import cache
 from pathlib import Path
 
 SOURCES = re.compile(r"<!--\s*numbers:\s*(.*?)\s*-->")
@@ -30,8 +31,13 @@ DECIMAL = re.compile(r"(?<![\w.])[-+−]?\d+\.\d+(?![\w.])")
 FLOAT_TEXT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
-def _values(path: Path) -> list[float]:
-    """Every number a source file holds."""
+@cache
+def _values(path: Path) -> tuple[float, ...]:
+    """Every number a source file holds (read once however many tables name it)."""
+    return tuple(_read_values(path))
+
+
+def _read_values(path: Path) -> list[float]:
     text = path.read_text()
     if path.suffix == ".json":
         out: list[float] = []
@@ -113,7 +119,7 @@ def check(document: Path) -> list[str]:
             if not path.is_file():
                 problems.append(f"{document}:{line_no}: source {rel} does not exist")
                 continue
-            values += _values(path)
+            values += _values(path.resolve())
         for i, shown in numbers:
             if not _matches(shown, values):
                 problems.append(f"{document}:{line_no + 2 + i}: {shown} is in none of "

@@ -103,3 +103,55 @@ def test_a_retrain_with_rehearsal_and_interpolation(tmp_path, monkeypatch):
     listed = (tmp_path / "work" / "rehearsal" / "r1" / "train.txt").read_text().split()
     assert sum("/pre" in p or "pretrain" in p for p in listed) == 4
     assert det.weights.name == "adapted.safetensors"
+
+
+def test_classes_the_training_set_misses_get_no_classification_gradient(tmp_path, monkeypatch):
+    """retrain_ignore_absent_classes: a real retrain sets ultralytics' class weights to the
+    classes its frames show, and with those weights the loss gives the missed class's
+    logits no gradient at all (against a gradient without them)."""
+    from ultralytics.cfg import get_cfg
+
+    from eal.detector.architecture import architecture_of, build_network
+
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    seen = []
+
+    def record(trainer):
+        seen.append(getattr(trainer.model, "class_weights", None))
+
+    import eal.detector.model as model_module
+
+    real_train = model_module.train
+
+    def train_recording(**kwargs):
+        kwargs["callbacks"] = {**kwargs["callbacks"], "on_train_start": [record]}
+        return real_train(**kwargs)
+
+    monkeypatch.setattr(model_module, "train", train_recording)
+    for ignore in (True, False):
+        config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                                retrain_ignore_absent_classes=ignore)
+        det = Detector(config, ["a", "b"], tmp_path / f"work{ignore}")
+        det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+        det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1")  # class "b" is missed
+    assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None
+
+    def cls_grads(class_weights):
+        torch.manual_seed(0)
+        net = build_network(architecture_of("yolov5nu.yaml"), 2, ["a", "b"], verbose=False)
+        net.args = get_cfg()
+        if class_weights is not None:
+            net.class_weights = torch.tensor(class_weights)
+        net.train()
+        batch = {"img": torch.rand(2, 3, 64, 64), "batch_idx": torch.tensor([0.0, 1.0]),
+                 "cls": torch.tensor([[0.0], [0.0]]),
+                 "bboxes": torch.tensor([[0.4, 0.4, 0.3, 0.3], [0.5, 0.5, 0.4, 0.4]])}
+        loss, _ = net.loss(batch)
+        loss.sum().backward()
+        head = net.model[-1]
+        return [conv[-1].bias.grad.clone() for conv in head.cv3]
+
+    masked, plain = cls_grads([1.0, 0.0]), cls_grads(None)
+    for m, p in zip(masked, plain, strict=True):
+        assert m[1].item() == 0.0 and p[1].item() != 0.0  # the missed class
+        assert m[0].item() == pytest.approx(p[0].item())  # the class shown: unchanged

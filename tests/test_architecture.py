@@ -254,3 +254,17 @@ def test_each_config_section_is_checked_by_the_module_that_owns_it():
         check_settings(**{**agent, "kappa": -1.0})
     with pytest.raises(eal.InputError, match="kappa must be a finite number >= 0"):
         PRESETS["quick"].__class__(**{**PRESETS["quick"].__dict__, "kappa": -1.0})
+
+
+def test_both_collectors_keep_the_shared_view_one_way():
+    from eal.loop.collector import SharedView
+    from eal.loop.lattice_walk import LatticeWalk
+    from eal.loop.replay import TrajectoryReplay
+
+    assert issubclass(LatticeWalk, SharedView) and issubclass(TrajectoryReplay, SharedView)
+
+    class Unbound(SharedView):
+        pass
+
+    with pytest.raises(RuntimeError, match="Unbound.bind was not called"):
+        Unbound()._shared

@@ -137,7 +137,7 @@ def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monk
         calls.append((Path(init.path), lr, epochs))
         return detector.initial_weights
 
-    monkeypatch.setattr(detector, "_train", fake_train)
+    monkeypatch.setattr(detector, "train_from", fake_train)
     data = write_yolo_dataset(tmp_path / "ds", [np.zeros((64, 64, 3), np.uint8)],
                               [GroundTruth(np.array([[1, 1, 30, 30]], np.float32),
                                            np.array([2]))], ["a", "b", "c"])

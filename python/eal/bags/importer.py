@@ -40,6 +40,7 @@ from eal.bags.trajectories import Trajectories, pose_of, write_image
 from eal.bags.transforms import TransformTree
 from eal.envs.replay.dataset import REPLAY_FORMAT
 from eal.envs.replay.validation import load_replay
+from eal.errors import InputError
 
 __all__ = ["import_bag"]
 
@@ -103,8 +104,12 @@ def _camera_chain(poses: _Poses, options: BagImportOptions, image_frame: str,
         world = options.world_frame or poses.pose_frames[0]
         # A named camera frame must connect (chain raises, naming the frames); the images'
         # own frame may not, and then the pose message's child stands in for it.
-        if options.camera_frame is not None or (camera and camera in tree.reachable(world)):
-            return tree.chain(world, camera), world, camera
+        if camera:
+            try:
+                return tree.chain(world, camera), world, camera
+            except InputError:
+                if options.camera_frame is not None:
+                    raise
         child = poses.pose_frames[1]
         notes.append(f"no TF from {child!r} to the camera frame {camera or '(none)'!r}: the "
                      f"camera's pose is taken as {child!r}'s")
@@ -136,6 +141,17 @@ def _attach_depth(reader, topic: str, trajectories: list[dict], root: Path,
     best = np.full(len(stamps), tolerance_ns + 1, np.int64)
     for r in trajectories:
         r["depth"] = [None] * len(r["frames"])
+    # Each frame's closest message so far waits, undecoded, until the messages' stamps have
+    # passed the frame's tolerance window: one depth image decoded and written per frame
+    # (a later, closer message after all, from unordered stamps, is written over it).
+    pending: dict[int, tuple[object, str, int]] = {}
+
+    def write(f: int, msg: object, msgtype: str, t_ns: int) -> None:
+        i, k = where[f]
+        rel = f"images/t{i:03d}/{k:04d}-depth.png"
+        write_image(root / rel, decode_depth(msg, msgtype, topic, t_ns))
+        trajectories[i]["depth"][k] = rel
+
     for _, msgtype, t_bag, msg in messages(reader, [topic]):
         progress.update(1)
         t_ns = stamp_ns(msg.header) or t_bag  # type: ignore[attr-defined]
@@ -144,10 +160,11 @@ def _attach_depth(reader, topic: str, trajectories: list[dict], root: Path,
             if 0 <= c < len(order) and abs(int(sorted_stamps[c]) - t_ns) < best[order[c]]:
                 f = int(order[c])
                 best[f] = abs(int(sorted_stamps[c]) - t_ns)
-                i, k = where[f]
-                rel = f"images/t{i:03d}/{k:04d}-depth.png"
-                write_image(root / rel, decode_depth(msg, msgtype, topic, t_ns))
-                trajectories[i]["depth"][k] = rel
+                pending[f] = (msg, msgtype, t_ns)
+        for f in [f for f in pending if stamps[f] + tolerance_ns < t_ns]:
+            write(f, *pending.pop(f))
+    for f, waiting in pending.items():
+        write(f, *waiting)
     missing = int((best > tolerance_ns).sum())
     if missing:  # the frames stay; they have no depth (null)
         summary.dropped["no depth within tolerance"] += missing
@@ -201,12 +218,7 @@ def import_bag(bag: str | Path, out: str | Path, options: BagImportOptions | Non
     temp = Path(tempfile.mkdtemp(prefix=f".{out.name}.importing-", dir=out.parent))
     summary = BagImportSummary(out)
     try:
-        with open_reader(bag) as reader:
-            try:
-                _import(reader, bag, temp, options, names, summary, progress, tqdm)
-            except reader_errors() as err:
-                raise BagImportError(f"import-bag: {str(bag)!r} is damaged or truncated "
-                                     f"({type(err).__name__}: {err})") from err
+        _read_bag(bag, temp, options, names, summary, progress, tqdm)
         labelled = {}
         for name, path in (("heldout", heldout), ("pretrain", pretrain)):
             if path is not None:
@@ -222,14 +234,34 @@ def import_bag(bag: str | Path, out: str | Path, options: BagImportOptions | Non
         if out.exists():
             out.rmdir()
         temp.rename(out)
-    except reader_errors() as err:
+    except OSError as err:
+        # Past the bag's reading: a labelled set or the output folder (full disk, no rights).
         shutil.rmtree(temp, ignore_errors=True)
-        raise BagImportError(f"import-bag: {str(bag)!r} cannot be read as a ROS bag "
-                             f"({type(err).__name__}: {err})") from err
+        raise BagImportError(f"import-bag: {err}") from err
     except BaseException:
         shutil.rmtree(temp, ignore_errors=True)
         raise
     return summary
+
+
+def _read_bag(bag: Path, temp: Path, options: BagImportOptions, names: list[str],
+              summary: BagImportSummary, progress: bool, tqdm) -> None:
+    """The bag's frames into ``temp``; what rosbags or its storage raise while opening or
+    reading the bag is a :class:`BagImportError` (an error writing into ``temp`` is not the
+    bag's: it passes on as it is)."""
+    opened = False
+    try:
+        with open_reader(bag) as reader:
+            opened = True
+            _import(reader, bag, temp, options, names, summary, progress, tqdm)
+    except BagImportError:
+        raise
+    except reader_errors() as err:
+        if isinstance(err, OSError) and err.filename and Path(err.filename).is_relative_to(temp):
+            raise
+        state = "is damaged or truncated" if opened else "cannot be read as a ROS bag"
+        raise BagImportError(f"import-bag: {str(bag)!r} {state} "
+                             f"({type(err).__name__}: {err})") from err
 
 
 def _import(reader, bag: Path, root: Path, options: BagImportOptions, names: list[str],

@@ -91,6 +91,10 @@ class DetectorConfig:
             retrain mixes in this many pretraining frames per annotated frame (0: none, the
             paper), a seeded sample drawn anew for each number of annotated frames
             (:mod:`eal.detector.rehearsal`).
+        retrain_ignore_absent_classes: the adaptation's classification loss leaves out the
+            classes that none of its training frames shows (False: every class learns from
+            every frame, as in the paper, and a class the annotations miss learns only that
+            it is never there). Its logits then change only through the layers it shares.
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -117,6 +121,7 @@ class DetectorConfig:
     retrain_freeze: int = 0
     retrain_interpolation: float = 1.0
     retrain_rehearsal: float = 0.0
+    retrain_ignore_absent_classes: bool = False
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -144,6 +149,8 @@ class DetectorConfig:
             ("retrain_freeze", self.retrain_freeze >= 0, ">= 0"),
             ("retrain_interpolation", 0.0 < self.retrain_interpolation <= 1.0, "in (0, 1]"),
             ("retrain_rehearsal", 0.0 <= self.retrain_rehearsal <= 100.0, "in [0, 100]"),
+            ("retrain_ignore_absent_classes", isinstance(self.retrain_ignore_absent_classes, bool),
+             "true or false"),
         ]
         for name, ok, want in checks:
             if not ok:

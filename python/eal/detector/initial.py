@@ -11,7 +11,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 from eal.detector.cache import cache_dir, file_sha256
-from eal.detector.dataset import PretrainingSet
 from eal.detector.weights import SUFFIX, read_weights
 from eal.files import read_json, write_json
 
@@ -32,12 +31,7 @@ def resolve_initial_weights(detector, make_dataset: Callable[[Path], Path],
                             ) -> Path:
     """:meth:`eal.Detector.pretrain`'s policy for ``detector`` (see there); returns the
     cached initial weights, loaded as the detector's current model."""
-    # A pretraining writes the detector's private training state (its pretraining set, for
-    # rehearsal; its key): this module is the detector's own policy, not a second owner.
-    key = detector.config.key(detector.class_names, make_dataset.key
-                              if isinstance(make_dataset, PretrainingSet) else "")
-    detector.key = key
-    detector._pretraining_set = make_dataset  # what rehearsal samples (written when needed)
+    key = detector.use_pretraining_set(make_dataset)
     folder = cache_dir() / "detectors" / key
     cached = folder / f"initial{SUFFIX}"
     record = folder / "initial.json"
@@ -64,12 +58,12 @@ def resolve_initial_weights(detector, make_dataset: Callable[[Path], Path],
             # A weights file given as the model is where pretraining starts.
             start = (read_weights(detector.config.model)
                      if detector.config.model.endswith((".pt", SUFFIX)) else None)
-            weights = detector._train(start, data, detector.config.pretrain_epochs,
-                                  detector.config.pretrain_lr, "train",
-                                  nominal_batch=detector.config.pretrain_nominal_batch,
-                                  mosaic=detector.config.pretrain_mosaic,
-                                  project=folder, resume=True,
-                                  save_period=detector.config.pretrain_save_period)
+            weights = detector.train_from(start, data, detector.config.pretrain_epochs,
+                                          detector.config.pretrain_lr, "train",
+                                          nominal_batch=detector.config.pretrain_nominal_batch,
+                                          mosaic=detector.config.pretrain_mosaic,
+                                          project=folder, resume=True,
+                                          save_period=detector.config.pretrain_save_period)
             source = "pretrained"
         else:
             # A weights file given as the model is the initial detector as it is.

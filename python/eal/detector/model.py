@@ -100,6 +100,17 @@ class Detector:
         net = build_network(arch, len(self.class_names), self.class_names)
         return write_weights(out, network_state(net), arch, self.class_names)
 
+    def use_pretraining_set(self, make_dataset: Callable[[Path], Path]) -> str:
+        """Names the data this detector starts from: its :attr:`key` (configuration, class
+        names and, for a :class:`eal.detector.PretrainingSet`, the set's own key) and the set
+        rehearsal samples (written only when first needed). Returns the key."""
+        from eal.detector.dataset import PretrainingSet
+
+        data_key = make_dataset.key if isinstance(make_dataset, PretrainingSet) else ""
+        self.key = self.config.key(self.class_names, data_key)
+        self._pretraining_set = make_dataset
+        return self.key
+
     def pretrain(self, make_dataset: Callable[[Path], Path],
                  progress: Callable[[str], None] | None = None, *,
                  shipped: Callable[[str], tuple[Path | None, str]] | None = None) -> Path:
@@ -176,11 +187,13 @@ class Detector:
         initial = read_weights(self.initial_weights)
         if self.config.retrain_rehearsal > 0:
             data_yaml = self._with_rehearsal(Path(data_yaml), tag)
-        retrained = self._train(initial, data_yaml, self.config.retrain_epochs,
-                                self.config.retrain_lr, tag,
-                                warmup_epochs=self.config.retrain_warmup_epochs,
-                                nominal_batch=self.config.retrain_nominal_batch,
-                                freeze=self.config.retrain_freeze)
+        retrained = self.train_from(initial, data_yaml, self.config.retrain_epochs,
+                                     self.config.retrain_lr, tag,
+                                     warmup_epochs=self.config.retrain_warmup_epochs,
+                                     nominal_batch=self.config.retrain_nominal_batch,
+                                     freeze=self.config.retrain_freeze,
+                                     ignore_absent_classes=(
+                                         self.config.retrain_ignore_absent_classes))
         self.retrained_weights = retrained
         alpha = check_alpha(self.config.retrain_interpolation)
         adapted = retrained
@@ -210,16 +223,17 @@ class Detector:
             self.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
         return data
 
-    def _train(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
-               warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
-               mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
-               project: Path | None = None, resume: bool = False,
-               save_period: int = 0) -> Path:
+    def train_from(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
+                   warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
+                   mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
+                   project: Path | None = None, resume: bool = False,
+                   save_period: int = 0, ignore_absent_classes: bool = False) -> Path:
         """One ultralytics training (:func:`eal.detector.training.train`) into
         ``project/tag`` (default: ``workdir/train/tag``) from ``init`` (read weights; None:
         the configuration's yaml, randomly initialised); returns its
         ``last.safetensors``. With ``resume``, an unfinished training found there continues
-        from its last epoch; a finished one is returned as it is."""
+        from its last epoch; a finished one is returned as it is. ``ignore_absent_classes``:
+        the classes no training frame shows get no classification loss."""
         import time
 
         from eal.detector.training import LAST
@@ -270,6 +284,7 @@ class Detector:
         last = train(architecture=arch, class_names=self.class_names,
                      start=init.state if init is not None else None, data_yaml=data_yaml,
                      project=project, tag=tag, args=args, resume=resuming,
+                     ignore_absent_classes=ignore_absent_classes,
                      callbacks={"on_pretrain_routine_start": [keep_threads],
                                 "on_pretrain_routine_end": [skip_validation,
                                                             channels_last_on_cpu],

@@ -105,6 +105,20 @@ def _trainer_class():
         eal_class_names: list[str]
         eal_start: Mapping | None
         eal_resume: dict | None
+        eal_ignore_absent_classes: bool = False
+
+        def set_class_weights(self):
+            if not self.eal_ignore_absent_classes:
+                return super().set_class_weights()
+            # ultralytics multiplies each class's classification loss by its weight: 0 for
+            # the classes no training frame shows, so that their logits get no gradient (the
+            # frames would teach only "never this class"), 1 for the others (unchanged).
+            import torch
+            from ultralytics.utils.torch_utils import unwrap_model
+
+            present = (self.get_class_counts() > 0).astype("float32")
+            unwrap_model(self.model).class_weights = torch.from_numpy(present).to(self.device)
+            return None
 
         def setup_model(self):
             net = build_network(self.eal_architecture, self.data["nc"], self.eal_class_names,
@@ -176,7 +190,7 @@ def _trainer_class():
 def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping | None,
           data_yaml: Path, project: Path, tag: str, args: dict[str, Any],
           callbacks: Mapping[str, Sequence[Callable]] | None = None,
-          resume: bool = False) -> Path:
+          resume: bool = False, ignore_absent_classes: bool = False) -> Path:
     """Trains a network of ``architecture`` from ``start`` (a state dict; None: torch's
     random initialisation) on a YOLO dataset, into ``project/tag``.
 
@@ -185,6 +199,8 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
         callbacks: extra ultralytics callbacks by event.
         resume: continue an interrupted training found in ``project/tag`` from its last
             epoch (:func:`read_resume`); without one, train from the start.
+        ignore_absent_classes: the classification loss leaves out the classes that no frame
+            of the training set shows (their logits get no gradient).
 
     Returns:
         ``project/tag/weights/last.safetensors``: the final EMA weights.
@@ -205,6 +221,7 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
     trainer.eal_class_names = list(class_names)
     trainer.eal_start = start
     trainer.eal_resume = resume_state
+    trainer.eal_ignore_absent_classes = ignore_absent_classes
     trainer.train()
     last = Path(trainer.wdir) / LAST
     if not last.is_file():

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from eal.run_dir import RunDir
     from eal.scoring import ScoringContext
 
-__all__ = ["Collector", "Shared"]
+__all__ = ["Collector", "Shared", "SharedView"]
 
 
 @dataclass
@@ -56,6 +56,22 @@ class Shared:
     def unannotated_states(self) -> np.ndarray:
         """int64 ``(K,)``: the states of :meth:`unannotated`."""
         return np.asarray([self.buffer.states[f] for f in self.unannotated()], np.int64)
+
+
+class SharedView:
+    """What both collectors keep of the driver's :class:`Shared` once bound: ``shared``, and
+    ``_shared``, which says so when a collector is used before :meth:`Collector.bind`."""
+
+    shared: Shared | None = None
+
+    def bind(self, shared: Shared) -> None:
+        self.shared = shared
+
+    @property
+    def _shared(self) -> Shared:
+        if self.shared is None:
+            raise RuntimeError(f"{type(self).__name__}.bind was not called")
+        return self.shared
 
 
 class Collector(Protocol):

@@ -14,7 +14,7 @@ from eal.envs.protocol import Environment, GroundTruth
 from eal.files import write_json
 from eal.frames import FrameStore
 from eal.loop.buffer import CollectionBuffer
-from eal.loop.collector import Shared
+from eal.loop.collector import Shared, SharedView
 from eal.prediction_discrepancy import paper_thresholds
 from eal.run_dir import RunDir
 from eal.scoring import ScoringContext
@@ -22,7 +22,7 @@ from eal.scoring import ScoringContext
 __all__ = ["LatticeWalk"]
 
 
-class LatticeWalk:
+class LatticeWalk(SharedView):
     """An agent (``config.agent``) walking ``env``'s lattice, one frame a step.
 
     Args:
@@ -40,7 +40,6 @@ class LatticeWalk:
         self.trajectory: list[int] = []
         self._state = 0
         self._discrepancy_kwargs = paper_thresholds(env.camera.width)
-        self.shared: Shared | None = None
         self.agent = None
 
     def make_buffer(self, run_dir: RunDir) -> CollectionBuffer:
@@ -48,7 +47,7 @@ class LatticeWalk:
         return CollectionBuffer(frames=FrameStore(run_dir.frames))
 
     def bind(self, shared: Shared) -> None:
-        self.shared = shared
+        super().bind(shared)
         config, env = self.config, self.env
         ctx = AgentContext(lattice=env.lattice, camera=env.camera, visited=self.visited,
                            buffer_states=shared.unannotated_states,
@@ -58,12 +57,6 @@ class LatticeWalk:
                    "n_estimators": config.forest_trees, "surrogate": config.surrogate}
                   if config.agent == "adaptive" else {})
         self.agent = AGENTS[config.agent](ctx, **kwargs)
-
-    @property
-    def _shared(self) -> Shared:
-        if self.shared is None:
-            raise RuntimeError("LatticeWalk.bind was not called")
-        return self.shared
 
     def begin(self) -> None:
         self._shared.buffer.frames.clear()

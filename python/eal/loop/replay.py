@@ -25,7 +25,7 @@ from eal.errors import InputError
 from eal.files import write_json
 from eal.frames import FrameStore
 from eal.loop.buffer import CollectionBuffer
-from eal.loop.collector import Shared
+from eal.loop.collector import SharedView
 from eal.overlap import homography_regions
 from eal.prediction_discrepancy import paper_thresholds
 from eal.run_dir import RunDir
@@ -34,7 +34,7 @@ from eal.scoring import ScoringContext
 __all__ = ["TrajectoryReplay"]
 
 
-class TrajectoryReplay:
+class TrajectoryReplay(SharedView):
     """Recorded trajectories replayed, chosen by ``config.agent`` (``adaptive``: the summed
     UCB of the paper; ``random``).
 
@@ -62,7 +62,6 @@ class TrajectoryReplay:
         self._regions_b: list[np.ndarray] = []
         self.skipped_pairs = 0
         self._discrepancy_kwargs = paper_thresholds(dataset.camera.width)
-        self.shared: Shared | None = None
         rng = np.random.default_rng([config.seed, 0xA6E])
         if config.agent == "adaptive":
             self.agent = SurrogateTrajectories(
@@ -76,15 +75,6 @@ class TrajectoryReplay:
     def make_buffer(self, run_dir: RunDir) -> CollectionBuffer:
         # The recorded frames are read from the dataset when needed, never copied.
         return CollectionBuffer(frames=FrameStore(reader=self.dataset.read_frame))
-
-    def bind(self, shared: Shared) -> None:
-        self.shared = shared
-
-    @property
-    def _shared(self) -> Shared:
-        if self.shared is None:
-            raise RuntimeError("TrajectoryReplay.bind was not called")
-        return self.shared
 
     def _seen(self) -> tuple[np.ndarray, np.ndarray]:
         """The buffer's unannotated states and their scores (none scored when there are
