@@ -1,8 +1,14 @@
 """What the adaptation recipe costs a whole run: the quick preset (house 1000, seed 0) with
-the paper's protocol and with the recipe (retrain_interpolation 0.35), one after the other
-in one process on one machine; wall time and each phase's time from the runs' metrics.
+the paper's protocol and with the recipe, one after the other in one process on one
+machine; wall time, the process's CPU time and each phase's time from the runs' metrics.
 
     OMP_NUM_THREADS=1 python benches/adaptation_cost.py [--out FILE.json] [--work DIR]
+        [--recipe retrain_interpolation=0.35 ...]
+
+``--recipe`` takes the recipe's detector settings (default: ``retrain_interpolation=0.35``).
+Wall time compares the two runs on an idle machine only; the CPU time of a one-thread run
+(``OMP_NUM_THREADS=1``) is the work done, and stays comparable when other processes share
+the cores (both are written, with their ratios).
 
 Target (issue-level): the recipe's run takes at most 1.3x the protocol's.
 """
@@ -25,29 +31,36 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--work", type=Path, default=Path("runs/adaptation-cost"))
+    parser.add_argument("--recipe", nargs="+", default=["retrain_interpolation=0.35"],
+                        metavar="KEY=VALUE", help="the recipe's detector settings")
     args = parser.parse_args()
+    from eal.config import settings_from_assignments
+
+    recipe = settings_from_assignments([f"detector.{item}" for item in args.recipe])
     os.environ.setdefault("MUJOCO_GL", "egl")
     rows = []
-    for name, settings in (("protocol", {}),
-                           ("recipe", {"detector": {"retrain_interpolation": 0.35}})):
+    for name, settings in (("protocol", {}), ("recipe", recipe)):
         out = args.work / name
         shutil.rmtree(out, ignore_errors=True)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = eal.run_experiment("quick", out, settings=settings, progress=lambda _: None)
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
         phases: dict[str, float] = {}
         for m in result.metrics:
             for k, v in m.items():
                 if k.startswith("time_") and isinstance(v, int | float):
                     phases[k] = phases.get(k, 0.0) + float(v)
-        rows.append({"run": name, "wall_s": wall, "phases_s": phases,
-                     "map50": result.map50})
+        rows.append({"run": name, "settings": settings, "wall_s": wall, "cpu_s": cpu,
+                     "phases_s": phases, "map50": result.map50})
         print(json.dumps(rows[-1]), flush=True)
     record = {"machine": {"processor": cpu_model() or platform.machine(),
                           "cpus": os.cpu_count(),
                           "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
-              "runs": rows, "ratio_recipe_over_protocol": rows[1]["wall_s"] / rows[0]["wall_s"]}
-    print(f"recipe / protocol: {record['ratio_recipe_over_protocol']:.3f}x")
+              "load_average_at_end": os.getloadavg(),
+              "runs": rows, "ratio_recipe_over_protocol": rows[1]["wall_s"] / rows[0]["wall_s"],
+              "cpu_ratio_recipe_over_protocol": rows[1]["cpu_s"] / rows[0]["cpu_s"]}
+    print(f"recipe / protocol: {record['ratio_recipe_over_protocol']:.3f}x wall, "
+          f"{record['cpu_ratio_recipe_over_protocol']:.3f}x CPU time")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(record, indent=1) + "\n")

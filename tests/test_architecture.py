@@ -266,5 +266,5 @@ def test_both_collectors_keep_the_shared_view_one_way():
     class Unbound(SharedView):
         pass
 
-    with pytest.raises(RuntimeError, match="Unbound.bind was not called"):
-        Unbound()._shared
+    with pytest.raises(RuntimeError, match=r"Unbound\.bind was not called"):
+        _ = Unbound()._shared

@@ -81,3 +81,30 @@ def test_the_number_check_catches_a_wrong_number(tmp_path):
     assert "0.679 is in none of" in doc_numbers.check(doc)[0]
     doc.write_text("| method | IQM |\n| --- | --- |\n| Random | 0.678 |\n")
     assert "without a" in doc_numbers.check(doc)[0]
+
+
+@pytest.mark.slow
+def test_the_documented_run_path_is_what_a_run_executes(tmp_path, monkeypatch):
+    """docs/design.md §7 names the modules one eal run goes through: a traced tiny run
+    executes each of them (the command line and the other backends' alternatives aside), and
+    the number of modules it executes in all is the one the section states."""
+    pytest.importorskip("mujoco")
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import run_path
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    executed = run_path.executed_modules(tmp_path / "run")
+    text = (ROOT / "docs" / "design.md").read_text()
+    section = text.split("## 7. The path of one `eal run`")[1].split("\n## ")[0]
+    steps = re.findall(r"^\d+\. (.*(?:\n {2,}.*)*)", section, flags=re.M)
+    assert len(steps) == 12
+    named = set()
+    for step in steps:
+        step = re.sub(r"\(or [^)]*\)", "", step)  # another backend's or collector's module
+        named |= set(re.findall(r"`(eal(?:\.\w+)+)`", step))
+    named -= {"eal.cli", "eal.plan"}  # the command line parses only; the planner is native
+    assert named and not named - set(executed), sorted(named - set(executed))
+    stated = int(re.search(r"executes functions of (\d+) modules", section).group(1))
+    assert stated == len(executed), executed
