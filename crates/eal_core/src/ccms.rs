@@ -237,21 +237,27 @@ pub fn ccms(objects: &Objects, min_score: f32) -> Result<Vec<f32>> {
 mod tests {
     use super::*;
 
+    /// The similarity of 2-d objects (`features` two numbers per object).
+    fn similarity(classes: &[i64], scores: &[f32], features: &[f32], offsets: &[i64]) -> Vec<f32> {
+        let objects = Objects {
+            classes,
+            scores,
+            features,
+            dim: 2,
+            offsets,
+        };
+        ccms(&objects, 0.05).unwrap()
+    }
+
     #[test]
     fn empty_images_and_class_mismatch() {
         // Image 0: one class-0 object; image 1: one class-1 object; images 2, 3: nothing valid.
-        let classes = [0, 1, 0];
-        let scores = [0.9, 0.8, 0.01];
-        let features = [1.0, 0.0, 0.0, 1.0, 1.0, 1.0];
-        let offsets = [0, 1, 2, 3, 3];
-        let objects = Objects {
-            classes: &classes,
-            scores: &scores,
-            features: &features,
-            dim: 2,
-            offsets: &offsets,
-        };
-        let s = ccms(&objects, 0.05).unwrap();
+        let s = similarity(
+            &[0, 1, 0],
+            &[0.9, 0.8, 0.01],
+            &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0],
+            &[0, 1, 2, 3, 3],
+        );
         assert_eq!(s[0], 1.0);
         assert_eq!(s[1], -1.0);
         assert_eq!(s[2], -1.0);
@@ -262,18 +268,12 @@ mod tests {
     #[test]
     fn score_weighted_best_match() {
         // Image 0: two class-0 objects (scores 1 and 3); image 1: one class-0 object.
-        let classes = [0, 0, 0];
-        let scores = [1.0, 3.0, 1.0];
-        let features = [1.0, 0.0, 0.0, 2.0, 1.0, 0.0];
-        let offsets = [0, 2, 3];
-        let objects = Objects {
-            classes: &classes,
-            scores: &scores,
-            features: &features,
-            dim: 2,
-            offsets: &offsets,
-        };
-        let s = ccms(&objects, 0.05).unwrap();
+        let s = similarity(
+            &[0, 0, 0],
+            &[1.0, 3.0, 1.0],
+            &[1.0, 0.0, 0.0, 2.0, 1.0, 0.0],
+            &[0, 2, 3],
+        );
         // S(0 -> 1) = (1 * 1 + 3 * 0) / 4 = 0.25; S(1 -> 0) = 1.
         assert!((s[1] - 0.625).abs() < 1e-6);
         assert_eq!(s[1], s[2]);

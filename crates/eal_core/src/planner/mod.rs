@@ -452,28 +452,14 @@ mod tests {
         let l = Lattice::new(vec![true; 25], 5, 5, 8, 2).unwrap();
         let ucb: Vec<f64> = (0..l.n_states()).map(|k| (k % 13) as f64).collect();
         let visited = vec![false; 25];
-        let a = plan(
-            &l,
-            &ucb,
-            &visited,
-            7,
-            Candidates::Random {
+        let seeded = || {
+            let candidates = Candidates::Random {
                 n: 50,
                 seed: Some(3),
-            },
-        )
-        .unwrap();
-        let b = plan(
-            &l,
-            &ucb,
-            &visited,
-            7,
-            Candidates::Random {
-                n: 50,
-                seed: Some(3),
-            },
-        )
-        .unwrap();
+            };
+            plan(&l, &ucb, &visited, 7, candidates).unwrap()
+        };
+        let (a, b) = (seeded(), seeded());
         assert_eq!(a, b);
         let mut c = a.candidates.clone();
         c.sort_unstable();
