@@ -409,6 +409,32 @@ def test_label_exports_frames_and_reads_the_corrections_back(house_walk, tmp_pat
     meta = json.loads((data / "dataset.json").read_text())
     assert meta["set_aside"]["heldout"] == ["trajectories/001.json"]
     assert [int(c) for gt in loaded.heldout.labels for c in gt.classes] == [0, 1, 1]
+    # A second import interrupted after the set is written, before dataset.json names it,
+    # leaves the dataset as it was; done again, it replaces the first set's file.
+    import eal.envs.replay.labels as labels_module
+
+    first = meta["heldout"]
+    coco["annotations"] = coco["annotations"][1:]
+    (batch / "corrected.json").write_text(json.dumps(coco))
+    real_write = labels_module.write_json
+
+    def interrupted(path, value):
+        if Path(path).name == "dataset.json":
+            raise KeyboardInterrupt
+        real_write(path, value)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(labels_module, "write_json", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            main(["label", str(data), "--import", str(batch), "--as", "heldout",
+                  "--class-map", "sofa=cup"])
+    assert json.loads((data / "dataset.json").read_text()) == meta
+    assert len(load_replay(data).heldout.labels[0].classes) == 1  # the first set, whole
+    assert main(["label", str(data), "--import", str(batch), "--as", "heldout",
+                 "--class-map", "sofa=cup"]) == 0
+    again = json.loads((data / "dataset.json").read_text())
+    assert again["heldout"] != first and not (data / first).exists()
+    assert len(load_replay(data).heldout.labels[0].classes) == 0
 
 
 @pytest.mark.slow

@@ -8,6 +8,8 @@ class names are matched exactly (after ``class_map``) and every unknown name is 
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import shutil
 from collections.abc import Sequence
@@ -274,8 +276,17 @@ def import_labelling(dataset: str | Path, batch: str | Path, *, labels: str | Pa
     meta.setdefault("set_aside", {})[as_set] = sorted(
         r for r in meta["trajectories"] if Path(r).stem in aside)
     meta["trajectories"] = keep
-    meta[as_set] = f"{as_set}.json"
-    write_json(root / f"{as_set}.json", labelled)
+    # The set is written under a name of its own first and dataset.json (atomically) names
+    # it after: an interruption between the two leaves the dataset as it was, never a new
+    # labelled set beside trajectories not yet set aside for it.
+    previous = meta.get(as_set)
+    digest = hashlib.sha256(json.dumps(labelled, sort_keys=True).encode()).hexdigest()[:12]
+    meta[as_set] = f"{as_set}-{digest}.json"
+    write_json(root / meta[as_set], labelled)
     write_json(root / "dataset.json", meta)
+    if isinstance(previous, str) and previous != meta[as_set]:
+        old = root / previous
+        if old.is_file() and not old.is_symlink() and old.parent.resolve() == root.resolve():
+            old.unlink()
     load_replay(root, require_heldout=as_set == "heldout")
     return meta
