@@ -4,6 +4,7 @@ datasets; bad bags refused with the topic and time, nothing written."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import shutil
@@ -19,6 +20,7 @@ from eal.bags import BagImportError, BagImportOptions, bag_topics, import_bag, i
 from eal.bags.transforms import PoseTrack, TransformTree, matrix, quaternion
 from eal.bags.writer import BagPose, write_bag
 from eal.envs.replay import load_replay
+from eal.errors import InputError
 
 SECOND = 1_000_000_000
 HEIGHTS = {"sit": 0.45, "crouch": 0.65, "stand": 0.9}
@@ -517,3 +519,28 @@ def test_a_label_studio_export_is_a_labelled_set(house_walk, tmp_path):
                                atol=0.01)
     np.testing.assert_array_equal(data.read_frame(data.pretrain.frames[2]),
                                   house_walk[0][2][2])
+
+
+def test_skip_still_drops_the_frames_of_a_robot_standing_still(tmp_path):
+    # 1 s moving along x, 2 s standing still, 1 s moving on; frames at 3 Hz.
+    poses, x = [], 1.0
+    for k in range(200):
+        t = int(SECOND + k * SECOND / 50)
+        if not 50 <= k < 150:
+            x += 0.01
+        poses.append(BagPose(t, x, 2.0, 0.9, 90.0))
+    bag = write_bag(tmp_path / "bag", _random_frames(12, 3.0), poses)
+    kept = import_bag(bag, tmp_path / "all", BagImportOptions(class_names=("cup",)),
+                      progress=False)
+    still = import_bag(bag, tmp_path / "moving", BagImportOptions(class_names=("cup",),
+                                                                  skip_still=True),
+                       progress=False)
+    dropped = still.dropped["robot did not move"]
+    assert kept.frames_kept == 12 and 4 <= dropped <= 6
+    assert still.frames_kept == 12 - dropped
+    record = json.loads((tmp_path / "moving" / "trajectories" / "000.json").read_text())
+    assert "unknown" not in record["actions"][1:]  # every kept step is a move
+    xs = [p["x"] for p in record["poses"]]
+    assert all(b - a >= 0.075 for a, b in itertools.pairwise(xs))
+    with pytest.raises(InputError, match="skip_still"):
+        BagImportOptions(skip_still="yes").check()

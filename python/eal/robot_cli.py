@@ -47,7 +47,8 @@ def _import_bag(args: argparse.Namespace) -> int:
         rate_hz=args.rate, split_gap_s=args.split_gap, split_topic=args.split_topic,
         steps=args.steps, min_steps=args.min_steps, cell_m=args.cell, yaw_deg=args.yaw,
         heights=args.heights, height_thresholds=args.height_thresholds,
-        hfov_deg=args.hfov, class_names=args.classes or (), image_format=args.image_format)
+        hfov_deg=args.hfov, class_names=args.classes or (), image_format=args.image_format,
+        skip_still=args.skip_still)
     summary = import_bag(args.bag, args.out, options, heldout=args.heldout,
                          pretrain=args.pretrain, class_map=_class_map(args.class_map))
     print(summary.text())
@@ -127,6 +128,9 @@ def add_robot_commands(sub, folder_type, seed_type) -> None:
     b.add_argument("--class-map", action="append", default=[], metavar="OLD=NEW",
                    help="rename a label file's class")
     b.add_argument("--image-format", default="png", choices=["png", "jpeg"])
+    b.add_argument("--skip-still", action="store_true",
+                   help="drop frames taken where the last kept one was (a robot standing "
+                        "still)")
     b.set_defaults(handler=_import_bag)
     lab = sub.add_parser("label", help="frames of a replay dataset out to Label Studio, and "
                                        "the corrected labels back in as its held-out or "

@@ -339,8 +339,8 @@ def _import(reader, bag: Path, root: Path, options: BagImportOptions, names: lis
                                      f"a {image.shape[1]}x{image.shape[0]} frame among "
                                      f"{width}x{height} ones")
             pose = pose_of(transform, axis, options.height_thresholds)
-            trajectories.add(t_ns, pose, image)
-            summary.frames_kept += 1
+            if trajectories.add(t_ns, pose, image):
+                summary.frames_kept += 1
             due = t_ns + period_ns if due is None or t_ns >= due + period_ns else due + period_ns
     if summary.frames_kept == 0:
         why = ("no pose within tolerance for any frame"

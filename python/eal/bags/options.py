@@ -48,6 +48,9 @@ class BagImportOptions:
         hfov_deg: the horizontal field of view when the bag has no camera info.
         class_names: the detector's classes (else those of the label files).
         image_format: ``"png"`` or ``"jpeg"`` for the written frames.
+        skip_still: drop a frame taken where the last kept frame was (less than half a cell
+            away, less than half a heading bin turned, the same height), as a robot standing
+            still records it (counted); off, such frames are kept with action ``unknown``.
     """
 
     image_topic: str | None = None
@@ -70,6 +73,7 @@ class BagImportOptions:
     hfov_deg: float | None = None
     class_names: tuple[str, ...] = ()
     image_format: str = "png"
+    skip_still: bool = False
 
     def check(self) -> None:
         """Raises :class:`InputError` naming the first unusable option."""
@@ -101,6 +105,9 @@ class BagImportOptions:
         if self.image_format not in ("png", "jpeg"):
             raise InputError(f"import-bag: image_format must be png or jpeg, got "
                              f"{self.image_format!r}")
+        if not isinstance(self.skip_still, bool):
+            raise InputError(f"import-bag: skip_still must be true or false, got "
+                             f"{self.skip_still!r}")
 
 
 @dataclass

@@ -96,9 +96,22 @@ class Trajectories:
             return "jump"
         return None
 
-    def add(self, t_ns: int, pose: list[float], image: np.ndarray) -> None:
+    def _still(self, pose: list[float]) -> bool:
+        """Whether ``pose`` is where the last kept frame was taken (no lattice move)."""
+        o = self.options
+        _, p0 = self.previous  # type: ignore[misc]
+        turn = (pose[2] - p0[2] + 180.0) % 360.0 - 180.0
+        return (math.hypot(pose[0] - p0[0], pose[1] - p0[1]) < o.cell_m / 2
+                and abs(turn) < o.yaw_deg / 2 and int(pose[3]) == int(p0[3]))
+
+    def add(self, t_ns: int, pose: list[float], image: np.ndarray) -> bool:
+        """Keeps the frame (or, with ``skip_still``, drops one taken where the last was);
+        returns whether it was kept."""
         o = self.options
         cut = self._cut(t_ns, pose)
+        if cut is None and o.skip_still and self._still(pose):
+            self.summary.dropped["robot did not move"] += 1
+            return False
         if cut is not None:
             if cut != "start":
                 self.summary.splits[cut] += 1
@@ -116,3 +129,4 @@ class Trajectories:
         record["actions"].append(action)
         record["stamps_ns"].append(int(t_ns))
         self.previous = (t_ns, pose)
+        return True
