@@ -8,12 +8,14 @@ above it) by a comment naming its sources, paths relative to the document's fold
 Each decimal number of the table's body (``0.612``, ``+0.080``, ``[0.511, 0.557]``, ``53.7``)
 must then be a value of one of those files rounded to the digits shown: a CSV's cells, a JSON
 file's numbers at any depth, or a Markdown file's numbers. A number shown as a percentage of
-a fraction in the source (``67.1`` for 0.671) counts too; signs are compared as shown, with
+a fraction in the source (``67.1`` for 0.671), or in milliseconds for seconds (``15.7`` for
+0.0157), counts too; signs are compared as shown, with
 the magnitude accepted as well (a loss written as a positive "lose 0.188").
 
-    python scripts/doc_numbers.py docs/results-cpu.md [more.md ...]
+    python scripts/doc_numbers.py [--sourced-only] docs/results-cpu.md [more.md ...]
 
-exits 1 listing every number without a source value, and every table without sources.
+exits 1 listing every number without a source value, and every table without sources
+(with ``--sourced-only``, tables that name no source are left unchecked).
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ def _matches(shown: str, values: list[float]) -> bool:
     number = float(shown.replace("−", "-"))
     tolerance = 0.5 * 10 ** -digits + 1e-9
     for v in values:
-        for candidate in (v, 100 * v):
+        for candidate in (v, 100 * v, 1000 * v):
             if math.isfinite(candidate) and abs(abs(candidate) - abs(number)) <= tolerance:
                 return True
     return False
@@ -101,13 +103,21 @@ def _tables(lines: list[str]) -> list[tuple[int, list[str], list[str]]]:
     return tables
 
 
-def check(document: Path) -> list[str]:
-    """The problems of one document (empty: every quoted number has its source)."""
+def sourced_tables(document: Path) -> int:
+    """How many of a document's tables of numbers name their sources."""
+    return sum(1 for _, sources, body in _tables(document.read_text().splitlines())
+               if sources and any(DECIMAL.search(row) for row in body))
+
+
+def check(document: Path, require_sources: bool = True) -> list[str]:
+    """The problems of one document (empty: every quoted number has its source). Without
+    ``require_sources``, a table that names no source is not checked (measurements kept in
+    no file: a run's console, an earlier version's numbers)."""
     problems = []
     lines = document.read_text().splitlines()
     for line_no, sources, body in _tables(lines):
         numbers = [(i, n) for i, row in enumerate(body) for n in DECIMAL.findall(row)]
-        if not numbers:
+        if not numbers or (not sources and not require_sources):
             continue
         if not sources:
             problems.append(f"{document}:{line_no}: a table of numbers without a "
@@ -128,7 +138,9 @@ def check(document: Path) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    problems = [p for doc in argv for p in check(Path(doc))]
+    require = "--sourced-only" not in argv
+    problems = [p for doc in argv if doc != "--sourced-only"
+                for p in check(Path(doc), require)]
     for p in problems:
         print(p)
     return 1 if problems else 0

@@ -64,6 +64,11 @@ def test_every_table_of_the_results_quotes_its_source_files():
     assert doc_numbers.check(document) == []
     tables = doc_numbers._tables(document.read_text().splitlines())
     assert len(tables) >= 10 and all(sources for _, sources, _ in tables)
+    # The benchmarks: every table that names its source files agrees with them (those kept
+    # in no file, such as a run's console or an earlier version's timings, are not checked).
+    benchmarks = ROOT / "docs" / "benchmarks.md"
+    assert doc_numbers.check(benchmarks, require_sources=False) == []
+    assert doc_numbers.sourced_tables(benchmarks) >= 14
 
 
 def test_the_number_check_catches_a_wrong_number(tmp_path):
