@@ -1,5 +1,6 @@
 """The modules of python/eal whose functions one ``eal run`` executes, in the order each is
-first entered, traced on a tiny quick-preset run (one round of 4 steps, 64 px detector).
+first entered, traced on a tiny quick-preset run (one round of 4 steps, 64 px detector) with
+an empty cache.
 
     python scripts/run_path.py [--json]
 
@@ -44,6 +45,8 @@ def executed_modules(out: Path) -> list[str]:
 def main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     with tempfile.TemporaryDirectory() as work:
+        # An empty cache, as on a fresh machine: a cached initial detector skips modules.
+        os.environ["EAL_CACHE"] = str(Path(work) / "cache")
         modules = executed_modules(Path(work) / "run")
     if "--json" in argv:
         print(json.dumps(modules))

@@ -133,7 +133,8 @@ def test_cpu_trainings_convert_the_model_in_place():
 def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monkeypatch):
     calls = []
 
-    def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64, freeze=0):
+    def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64, freeze=0,
+                   ignore_absent_classes=False):
         calls.append((Path(init.path), lr, epochs))
         return detector.initial_weights
 

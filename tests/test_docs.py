@@ -4,6 +4,7 @@ reference fails it) and its API reference covers the public package and the nati
 from __future__ import annotations
 
 import ast
+import json
 import os
 import re
 import subprocess
@@ -89,18 +90,17 @@ def test_the_number_check_catches_a_wrong_number(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_documented_run_path_is_what_a_run_executes(tmp_path, monkeypatch):
-    """docs/design.md §7 names the modules one eal run goes through: a traced tiny run
-    executes each of them (the command line and the other backends' alternatives aside), and
-    the number of modules it executes in all is the one the section states."""
+def test_the_documented_run_path_is_what_a_run_executes():
+    """docs/design.md §7 names the modules one eal run goes through: a traced tiny run (in a
+    fresh interpreter: functions cached by earlier tests would not run again) executes each of
+    them (the command line and the other backends' alternatives aside), and the number of
+    modules it executes in all is the one the section states."""
     pytest.importorskip("mujoco")
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import run_path
-    finally:
-        sys.path.remove(str(ROOT / "scripts"))
-    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
-    executed = run_path.executed_modules(tmp_path / "run")
+    done = subprocess.run([sys.executable, str(ROOT / "scripts" / "run_path.py"), "--json"],
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    assert done.returncode == 0, done.stderr[-2000:]
+    executed = json.loads(done.stdout.strip().splitlines()[-1])
     text = (ROOT / "docs" / "design.md").read_text()
     section = text.split("## 7. The path of one `eal run`")[1].split("\n## ")[0]
     steps = re.findall(r"^\d+\. (.*(?:\n {2,}.*)*)", section, flags=re.M)
