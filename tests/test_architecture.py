@@ -232,6 +232,8 @@ def test_the_cli_offers_exactly_the_scores_and_agents_there_are():
 
 
 def test_each_config_section_is_checked_by_the_module_that_owns_it():
+    from dataclasses import replace
+
     from eal.config import PRESETS, SECTION_CHECKS, SECTIONS
 
     owners = {"selection": "eal.selection", "agent": "eal.agents", "env": "eal.backends.registry",
@@ -253,7 +255,7 @@ def test_each_config_section_is_checked_by_the_module_that_owns_it():
     with pytest.raises(eal.InputError, match="kappa must be a finite number >= 0"):
         check_settings(**{**agent, "kappa": -1.0})
     with pytest.raises(eal.InputError, match="kappa must be a finite number >= 0"):
-        PRESETS["quick"].__class__(**{**PRESETS["quick"].__dict__, "kappa": -1.0})
+        replace(PRESETS["quick"], kappa=-1.0)
 
 
 def test_both_collectors_keep_the_shared_view_one_way():

@@ -38,10 +38,9 @@ def check_choice(name: str, value: Any, choices: Any) -> None:
 
 
 def check_path(name: str, value: str | None, kind: str = "any") -> None:
-    """``value`` (unless None) exists: any entry, a ``file`` or a ``folder``."""
+    """``value`` (unless None) exists: any entry, or (``kind = "file"``) a file."""
     if value is None:
         return
     path = Path(value)
-    found = {"any": path.exists, "file": path.is_file, "folder": path.is_dir}[kind]()
-    if not found:
+    if not (path.is_file() if kind == "file" else path.exists()):
         raise InputError(f"config: {name} {value!r} does not exist")

@@ -16,6 +16,17 @@ from eal.errors import InputError
 __all__ = ["Trajectories", "infer_action", "pose_of", "write_image"]
 
 
+def _motion(previous: Sequence[float], current: Sequence[float], cell_m: float,
+            yaw_deg: float) -> tuple[float, float, tuple[bool, bool, bool]]:
+    """The move between two poses ``(x, y, heading_deg, height id)``: its distance, its turn
+    in ``(-180, 180]`` degrees, and whether it moved (at least half a cell), turned (at least
+    half a heading bin) and changed height: none of the three is a robot standing still."""
+    distance = math.hypot(current[0] - previous[0], current[1] - previous[1])
+    turn = (current[2] - previous[2] + 180.0) % 360.0 - 180.0
+    return distance, turn, (distance >= cell_m / 2, abs(turn) >= yaw_deg / 2,
+                            int(current[3]) != int(previous[3]))
+
+
 def infer_action(previous: Sequence[float], current: Sequence[float], cell_m: float,
                  yaw_deg: float, heights: Sequence[str]) -> str:
     """The lattice action that explains the move between two poses ``(x, y, heading_deg,
@@ -28,10 +39,7 @@ def infer_action(previous: Sequence[float], current: Sequence[float], cell_m: fl
     stand).
     """
     dx, dy = current[0] - previous[0], current[1] - previous[1]
-    turn = (current[2] - previous[2] + 180.0) % 360.0 - 180.0
-    distance = math.hypot(dx, dy)
-    moved, turned = distance >= cell_m / 2, abs(turn) >= yaw_deg / 2
-    lifted = int(current[3]) != int(previous[3])
+    distance, turn, (moved, turned, lifted) = _motion(previous, current, cell_m, yaw_deg)
     # One action: one kind of move, of about one step (a 2-cell stride is not one action).
     if moved + turned + lifted != 1 or distance > 1.5 * cell_m or abs(turn) > 1.5 * yaw_deg:
         return "unknown"
@@ -98,11 +106,8 @@ class Trajectories:
 
     def _still(self, pose: list[float]) -> bool:
         """Whether ``pose`` is where the last kept frame was taken (no lattice move)."""
-        o = self.options
         _, p0 = self.previous  # type: ignore[misc]
-        turn = (pose[2] - p0[2] + 180.0) % 360.0 - 180.0
-        return (math.hypot(pose[0] - p0[0], pose[1] - p0[1]) < o.cell_m / 2
-                and abs(turn) < o.yaw_deg / 2 and int(pose[3]) == int(p0[3]))
+        return not any(_motion(p0, pose, self.options.cell_m, self.options.yaw_deg)[2])
 
     def add(self, t_ns: int, pose: list[float], image: np.ndarray) -> bool:
         """Keeps the frame (or, with ``skip_still``, drops one taken where the last was);
