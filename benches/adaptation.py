@@ -4,6 +4,7 @@ and scores every result on the house's static held-out set.
 
     python benches/adaptation.py [--houses 1003 1009] [--sizes 40 80 120]
                                  [--alphas 1 0.75 0.5 0.35 0.25] [--out FILE.json]
+    python benches/adaptation.py --summary GRID.json [MORE.json ...] [--out CHOICE.json]
 
 For each house, ``max(--sizes)`` random reachable views showing at least one labelled object
 (seeded by ``--seed`` and the house; the simulator labels them as the oracle does) make the
@@ -70,11 +71,19 @@ def main() -> None:
     parser.add_argument("--options", nargs="+", default=DEFAULT_OPTIONS, choices=list(OPTIONS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("--summary", type=Path, default=None, metavar="FILE.json",
-                        help="print the recipe table of an earlier --out and stop")
+    parser.add_argument("--summary", type=Path, nargs="+", default=None, metavar="FILE.json",
+                        help="print the recipe table of earlier --out files (their rows "
+                             "together, e.g. two grids on the same views) and stop; with "
+                             "--out, also write the choice there")
     args = parser.parse_args()
     if args.summary is not None:
-        _print_summary(json.loads(args.summary.read_text())["rows"])
+        rows = [r for path in args.summary for r in json.loads(path.read_text())["rows"]]
+        _print_summary(rows)
+        if args.out is not None:
+            args.out.write_text(json.dumps({
+                "about": "benches/adaptation.py's recipe rule over the rows of "
+                         + ", ".join(str(path) for path in args.summary),
+                "recipe": choose(rows)}, indent=1) + "\n")
         return
     if set(args.houses) & set(SWEEP_HOUSES):
         raise SystemExit(f"adaptation: houses {SWEEP_HOUSES} are the sweeps'; choose the "
