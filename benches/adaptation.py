@@ -4,11 +4,15 @@ and scores every result on the house's static held-out set.
 
     python benches/adaptation.py [--houses 1003 1009] [--sizes 40 80 120]
                                  [--alphas 1 0.75 0.5 0.35 0.25] [--out FILE.json]
+    python benches/adaptation.py --selections RUN [RUN ...] [--alphas ...] [--out FILE.json]
     python benches/adaptation.py --summary GRID.json [MORE.json ...] [--out CHOICE.json]
 
 For each house, ``max(--sizes)`` random reachable views showing at least one labelled object
 (seeded by ``--seed`` and the house; the simulator labels them as the oracle does) make the
-annotation sets: the first 40, 80, 120 of them, so that a larger set holds the smaller. Each
+annotation sets: the first 40, 80, 120 of them, so that a larger set holds the smaller. With
+``--selections``, the annotation sets are instead what finished runs on adaptation houses
+selected: round 1's frames, then rounds 1-2's, and so on (each selected state rendered again
+and labelled by the simulator, as the run's oracle labelled it). Each
 option of the grid (the retrain's learning rate, epochs and frozen layers) retrains once per
 set; every weight-space interpolation ``alpha`` of the retrained weights with the initial
 ones (``eal.detector.adaptation.interpolate``) is then scored without further training.
@@ -63,6 +67,42 @@ def _views(house: int, count: int, image_size: int, seed: int):
     return frames, truths
 
 
+def _selected_views(run: Path, image_size: int):
+    """A finished run's annotation sets: ``(house, frames, truths, sizes)``, the frames in the
+    order the rounds selected them, ``sizes`` the cumulative count after each round.
+
+    Raises:
+        SystemExit: the folder holds no finished simulator run of an adaptation house.
+    """
+    from eal.envs.suite import suite_env
+    from eal.files import read_json_table
+    from eal.run_dir import RunDir
+
+    folder = RunDir(run)
+    config = folder.read_config()
+    if config.get("env", "house") != "house" or not folder.finished():
+        raise SystemExit(f"adaptation: {str(run)!r} is not a finished run of the embedded "
+                         f"houses")
+    house = int(config["house"])
+    if house in SWEEP_HOUSES:
+        raise SystemExit(f"adaptation: {str(run)!r} ran on house {house}, one of the sweeps' "
+                         f"{SWEEP_HOUSES}; choose the recipe on others")
+    states, sizes = [], []
+    for r in range(1, int(config["rounds"]) + 1):
+        picked = read_json_table(folder.selection(r), "selection")["selected"]
+        states += [tuple(int(v) for v in entry["state"]) for entry in picked]
+        sizes.append(len(states))
+    frames, truths = [], []
+    env = suite_env(house, image_size=image_size)
+    try:
+        for state in states:
+            frames.append(env.teleport(state).rgb)
+            truths.append(env.ground_truth())
+    finally:
+        env.close()
+    return house, frames, truths, sizes
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--houses", type=int, nargs="+", default=[1003, 1009])
@@ -70,6 +110,9 @@ def main() -> None:
     parser.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.35, 0.25])
     parser.add_argument("--options", nargs="+", default=DEFAULT_OPTIONS, choices=list(OPTIONS))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--selections", type=Path, nargs="+", default=None, metavar="RUN",
+                        help="retrain on these finished runs' selections (adaptation houses "
+                             "only) instead of random views of --houses")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--summary", type=Path, nargs="+", default=None, metavar="FILE.json",
                         help="print the recipe table of earlier --out files (their rows "
@@ -101,18 +144,23 @@ def main() -> None:
     names = suite_class_names()
     rows: list[dict] = []
     started_all = time.perf_counter()
-    for house in args.houses:
+    for source in args.selections or args.houses:
+        if args.selections:
+            house, frames, truths, sizes = _selected_views(source, quick.detector.image_size)
+            views = f"selections of {Path(source).name}"
+        else:
+            house, sizes, views = source, args.sizes, "random"
+            frames, truths = _views(house, max(sizes), quick.detector.image_size, args.seed)
         evals = static_eval_set(house, quick.eval_frames, quick.detector.image_size)
-        frames, truths = _views(house, max(args.sizes), quick.detector.image_size, args.seed)
         with tempfile.TemporaryDirectory(prefix="eal-adaptation-bench-") as work:
             initial = shipped_detector(quick.detector, Path(work) / "initial")
             initial_state = {k: v.clone() for k, v in
                              initial.detection_model.state_dict().items()}
             m0 = initial.evaluate(list(evals.frames), evals.labels)
-            rows.append({"house": house, "frames": 0, "option": "initial", "alpha": 0.0,
-                         "map50": float(m0.map50)})
+            rows.append({"house": house, "views": views, "frames": 0, "option": "initial",
+                         "alpha": 0.0, "map50": float(m0.map50)})
             print(f"house {house}: initial mAP50 {m0.map50:.3f}", flush=True)
-            for size in args.sizes:
+            for size in sizes:
                 data = write_yolo_dataset(Path(work) / f"set{size}", frames[:size],
                                           truths[:size], names,
                                           names=[f"view{k:04d}" for k in range(size)])
@@ -131,7 +179,8 @@ def main() -> None:
                         ap = np.asarray(m.ap50, np.float64)
                         seen, missed = annotated_split(ap, shown.tolist())
                         rows.append({
-                            "house": house, "frames": size, "option": option, "alpha": alpha,
+                            "house": house, "views": views, "frames": size, "option": option,
+                            "alpha": alpha,
                             "map50": float(m.map50),
                             "map50_shown": float(np.nanmean(ap[seen])) if seen else None,
                             "map50_missed": float(np.nanmean(ap[missed])) if missed else None,
@@ -195,7 +244,9 @@ def _write(out: Path, args, rows: list[dict], seconds: float) -> None:
     import torch
 
     out.write_text(json.dumps({
-        "houses": args.houses, "sizes": args.sizes, "alphas": args.alphas, "seed": args.seed,
+        "houses": sorted({r["house"] for r in rows}), "sizes": args.sizes, "alphas": args.alphas,
+        "seed": args.seed,
+        "selections": [str(run) for run in args.selections or []],
         "options": {k: OPTIONS[k] for k in args.options}, "torch_threads": torch.get_num_threads(),
         "machine": platform.machine(), "processor": platform.processor(),
         "wall_s": round(seconds, 1), "rows": rows,

@@ -155,3 +155,58 @@ def test_classes_the_training_set_misses_get_no_classification_gradient(tmp_path
     for m, p in zip(masked, plain, strict=True):
         assert m[1].item() == 0.0 and p[1].item() != 0.0  # the missed class
         assert m[0].item() == pytest.approx(p[0].item())  # the class shown: unchanged
+
+
+def _bench(name: str):
+    """A module of ``benches/`` (not a package: its scripts import each other by name)."""
+    import importlib
+    import sys
+
+    folder = str(Path(__file__).resolve().parents[1] / "benches")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    return importlib.import_module(name)
+
+
+def _finished_run(folder: Path, house: int, picks: list[list[tuple]]) -> Path:
+    """A run folder as a finished run leaves what the bench reads: config, metrics, and each
+    round's selected states."""
+    import json
+
+    (folder / "selections").mkdir(parents=True)
+    (folder / "config.json").write_text(json.dumps({"env": "house", "house": house,
+                                                    "rounds": len(picks)}))
+    (folder / "metrics.json").write_text(json.dumps(
+        {"rounds": [{"round": r} for r in range(len(picks) + 1)]}))
+    for r, states in enumerate(picks, start=1):
+        (folder / "selections" / f"round_{r:02d}.json").write_text(json.dumps(
+            {"round": r, "selected": [{"frame": k, "state": list(s)}
+                                      for k, s in enumerate(states)]}))
+    return folder
+
+
+def test_the_adaptation_bench_retrains_on_a_runs_selections_in_round_order(tmp_path):
+    from eal.envs.suite import suite_env
+
+    bench = _bench("adaptation")
+    with suite_env(1003, image_size=64) as env:
+        reachable = env.lattice.reachable_states()
+        states = [tuple(int(v) for v in env.lattice.state(int(s))) for s in reachable[[0, 7, 19]]]
+        expected = []
+        for state in states:
+            expected.append((env.teleport(state).rgb.copy(), env.ground_truth()))
+    run = _finished_run(tmp_path / "run", 1003, [states[:2], states[2:]])
+    house, frames, truths, sizes = bench._selected_views(run, 64)
+    assert house == 1003 and sizes == [2, 3]
+    for (rgb, truth), frame, got in zip(expected, frames, truths, strict=True):
+        np.testing.assert_array_equal(frame, rgb)
+        np.testing.assert_array_equal(got.classes, truth.classes)
+        np.testing.assert_allclose(got.boxes, truth.boxes)
+
+    sweep_house = _finished_run(tmp_path / "sweep", 1000, [states[:1]])
+    with pytest.raises(SystemExit, match="sweeps'"):
+        bench._selected_views(sweep_house, 64)
+    unfinished = _finished_run(tmp_path / "unfinished", 1003, [states[:1]])
+    (unfinished / "metrics.json").write_text('{"rounds": [{"round": 0}]}')
+    with pytest.raises(SystemExit, match="not a finished run"):
+        bench._selected_views(unfinished, 64)
