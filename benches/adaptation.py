@@ -5,7 +5,8 @@ and scores every result on the house's static held-out set.
     python benches/adaptation.py [--houses 1003 1009] [--sizes 40 80 120]
                                  [--alphas 1 0.75 0.5 0.35 0.25] [--out FILE.json]
     python benches/adaptation.py --selections RUN [RUN ...] [--alphas ...] [--out FILE.json]
-    python benches/adaptation.py --summary GRID.json [MORE.json ...] [--out CHOICE.json]
+    python benches/adaptation.py --summary GRID.json [MORE.json ...] [--options ...]
+                                 [--out CHOICE.json]
 
 For each house, ``max(--sizes)`` random reachable views showing at least one labelled object
 (seeded by ``--seed`` and the house; the simulator labels them as the oracle does) make the
@@ -108,7 +109,9 @@ def main() -> None:
     parser.add_argument("--houses", type=int, nargs="+", default=[1003, 1009])
     parser.add_argument("--sizes", type=int, nargs="+", default=[40, 80, 120])
     parser.add_argument("--alphas", type=float, nargs="+", default=[1.0, 0.75, 0.5, 0.35, 0.25])
-    parser.add_argument("--options", nargs="+", default=DEFAULT_OPTIONS, choices=list(OPTIONS))
+    parser.add_argument("--options", nargs="+", default=None, choices=list(OPTIONS),
+                        help=f"the grid's retrains (default: {' '.join(DEFAULT_OPTIONS)}); "
+                             f"with --summary, only these rows count")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--selections", type=Path, nargs="+", default=None, metavar="RUN",
                         help="retrain on these finished runs' selections (adaptation houses "
@@ -120,14 +123,18 @@ def main() -> None:
                              "--out, also write the choice there")
     args = parser.parse_args()
     if args.summary is not None:
-        rows = [r for path in args.summary for r in json.loads(path.read_text())["rows"]]
+        rows = [r for path in args.summary for r in json.loads(path.read_text())["rows"]
+                if args.options is None or r["option"] in ("initial", *args.options)]
         _print_summary(rows)
         if args.out is not None:
-            args.out.write_text(json.dumps({
-                "about": "benches/adaptation.py's recipe rule over the rows of "
-                         + ", ".join(str(path) for path in args.summary),
-                "recipe": choose(rows)}, indent=1) + "\n")
+            about = ("benches/adaptation.py's recipe rule over the rows of "
+                     + ", ".join(str(path) for path in args.summary))
+            if args.options is not None:
+                about += " (options " + ", ".join(args.options) + ")"
+            args.out.write_text(json.dumps({"about": about, "recipe": choose(rows)},
+                                           indent=1) + "\n")
         return
+    args.options = args.options or DEFAULT_OPTIONS
     if set(args.houses) & set(SWEEP_HOUSES):
         raise SystemExit(f"adaptation: houses {SWEEP_HOUSES} are the sweeps'; choose the "
                          f"recipe on others")

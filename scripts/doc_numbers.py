@@ -138,9 +138,17 @@ def check(document: Path, require_sources: bool = True) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    require = "--sourced-only" not in argv
-    problems = [p for doc in argv if doc != "--sourced-only"
-                for p in check(Path(doc), require)]
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("documents", type=Path, nargs="+", metavar="DOC.md")
+    parser.add_argument("--sourced-only", action="store_true",
+                        help="leave the tables that name no source unchecked")
+    args = parser.parse_args(argv)
+    for doc in args.documents:
+        if not doc.is_file():
+            parser.error(f"{str(doc)!r} is not a file")
+    problems = [p for doc in args.documents for p in check(doc, not args.sourced_only)]
     for p in problems:
         print(p)
     return 1 if problems else 0

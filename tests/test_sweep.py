@@ -160,14 +160,15 @@ def test_shipped_sweep_files_expand():
     assert len(small) == 75 and {cfg.rounds for _, cfg in small} == {10}
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
-    for tag, extra in (("adapt", {}), ("adapt-absent", {"retrain_ignore_absent_classes": True})):
+    for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
+                                      ("adapt-alpha025", 0.25, False)):
         fig3 = expand(load_sweep(configs / f"sweep-cpu-{tag}.toml"))
         fig5 = expand(load_sweep(configs / f"sweep-cpu-agents-{tag}.toml"))
         assert len(fig3) == 45 and len(fig5) == 36
         assert len({n for n, _ in fig3} & {n for n, _ in fig5}) == 9
         for _, cfg in fig3 + fig5:
-            assert cfg.detector.retrain_interpolation == 0.35
-            assert cfg.detector.retrain_ignore_absent_classes == bool(extra)
+            assert cfg.detector.retrain_interpolation == alpha
+            assert cfg.detector.retrain_ignore_absent_classes == ignore_absent
         assert [(c.score, c.house, c.seed) for _, c in fig3] == \
             [(c.score, c.house, c.seed) for _, c in scores]
 
