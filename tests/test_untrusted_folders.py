@@ -121,3 +121,20 @@ def test_a_retrain_in_a_folder_with_a_hash_uses_its_own_images(tmp_path, monkeyp
     truths = [GroundTruth(np.array([[4, 4, 40, 40]], np.float32), np.array([1]))] * 2
     data = write_yolo_dataset(tmp_path / "x #2: 'ü'", frames, truths, ["a", "b"])
     assert det.retrain(data, "r").is_file()
+
+
+def test_files_eal_writes_are_whole_and_as_readable_as_open_makes_them(tmp_path):
+    """A result file (a report's CSV, a run's config) replaces the old one whole and gets the
+    permissions ``open()`` would give it, not the owner-only mode of its temporary file."""
+    import os
+
+    from eal.files import atomic_write_bytes, write_json
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    target = tmp_path / "report" / "metrics.json"
+    write_json(target, {"map50": 0.5})
+    atomic_write_bytes(target, b'{"map50": 0.6}')
+    assert target.read_bytes() == b'{"map50": 0.6}'
+    assert (target.stat().st_mode & 0o777) == 0o666 & ~umask
+    assert [p.name for p in target.parent.iterdir()] == ["metrics.json"]

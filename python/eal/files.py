@@ -21,12 +21,21 @@ __all__ = ["atomic_write_bytes", "csv_text", "csv_value", "markdown_text", "read
            "read_json_table", "write_csv", "write_json"]
 
 
+# The process's umask, read once at import (reading it means setting it, which is not
+# thread-safe later): a written file gets the permissions open() would give it.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Writes ``data`` to ``path`` so that readers see the old file or the whole new one."""
+    """Writes ``data`` to ``path`` so that readers see the old file or the whole new one,
+    with the permissions a plain ``open(path, "w")`` gives (mode 0o666 less the umask; the
+    temporary file's own is owner-only)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
