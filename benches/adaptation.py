@@ -45,6 +45,8 @@ OPTIONS = {
     "rehearsal1": {"retrain_rehearsal": 1.0},
     # The classification loss leaves out the classes the annotations miss.
     "ignore-absent": {"retrain_ignore_absent_classes": True},
+    # The head's rows of the classes the annotations miss get back their initial values.
+    "restore-absent": {"retrain_restore_absent_classes": True},
 }
 DEFAULT_OPTIONS = ["lr0.01-e20-freeze10", "lr0.005-e20-freeze10", "lr0.01-e10-freeze10"]
 

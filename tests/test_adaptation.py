@@ -1,5 +1,6 @@
-"""The adaptation options: weight-space interpolation against a plain-Python reference, and
-rehearsal's seeded sample of the pretraining set, then both in a real retrain."""
+"""The adaptation options: weight-space interpolation and the restored class rows against
+plain-Python references, rehearsal's seeded sample of the pretraining set, then each in a real
+retrain."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from eal.detector.rehearsal import dataset_images, rehearsal_count, write_rehear
 from eal.envs.protocol import GroundTruth
 
 torch = pytest.importorskip("torch")
-from eal.detector.adaptation import interpolate  # noqa: E402
+from eal.detector.adaptation import class_rows, interpolate, restore_classes  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)
@@ -47,6 +48,83 @@ def test_interpolation_refuses_what_it_cannot_mix():
         DetectorConfig(retrain_interpolation=0.0)
     with pytest.raises(eal.InputError, match="retrain_rehearsal"):
         DetectorConfig(retrain_rehearsal=-1.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 4), st.data())
+def test_restored_classes_take_the_initial_rows_and_nothing_else(classes, width, data):
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    restore = data.draw(st.lists(st.integers(0, classes - 1), unique=True, max_size=classes))
+    initial = {"head.w": torch.tensor(rng.normal(size=(classes, width)), dtype=torch.float32),
+               "head.b": torch.tensor(rng.normal(size=classes), dtype=torch.float32),
+               "body.w": torch.tensor(rng.normal(size=(classes, width)), dtype=torch.float32)}
+    adapted = {k: v + 1.0 for k, v in initial.items()}
+    out = restore_classes(initial, adapted, ["head.w", "head.b"], restore)
+    for name in initial:
+        want = adapted[name].numpy().copy()  # the plain reference: row by row
+        for c in range(classes):
+            if name.startswith("head") and c in restore:
+                want[c] = initial[name][c].numpy()
+        np.testing.assert_array_equal(out[name].numpy(), want)
+        assert out[name] is not adapted[name]
+    np.testing.assert_array_equal(adapted["head.b"].numpy(), initial["head.b"].numpy() + 1.0)
+
+
+def test_class_rows_are_the_heads_class_logits_and_bad_inputs_are_refused():
+    from eal.detector.architecture import architecture_of, build_network
+
+    net = build_network(architecture_of("yolov5nu.yaml"), 3, ["a", "b", "c"], verbose=False)
+    rows = class_rows(net)
+    state = net.state_dict()
+    assert len(rows) == 6 and all(state[name].shape[0] == 3 for name in rows)
+    assert {name.rsplit(".", 1)[1] for name in rows} == {"weight", "bias"}
+    assert all(".cv3." in name for name in rows)
+    with pytest.raises(eal.InputError, match="detection head"):
+        class_rows(torch.nn.Sequential(torch.nn.Conv2d(3, 3, 1)))
+    with pytest.raises(eal.InputError, match="outside"):
+        restore_classes(state, state, rows, [3])
+    with pytest.raises(eal.InputError, match="not in both"):
+        restore_classes(state, state, ["nope.weight"], [0])
+    with pytest.raises(eal.InputError, match="retrain_restore_absent_classes"):
+        DetectorConfig(retrain_restore_absent_classes="yes")
+
+
+def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
+    from eal.detector.dataset import dataset_class_counts
+
+    data = _dataset(tmp_path / "d", 3, cls=1)
+    assert dataset_class_counts(data, 2).tolist() == [0, 3]
+    (tmp_path / "d" / "labels" / "bad.txt").write_text("7 0.5 0.5 0.1 0.1\n")
+    with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
+        dataset_class_counts(data, 2)
+    with pytest.raises(eal.InputError, match="no labels folder"):
+        dataset_class_counts(tmp_path / "data.yaml", 2)
+
+
+def test_a_retrain_restores_the_head_rows_of_the_classes_no_annotation_shows(tmp_path,
+                                                                             monkeypatch):
+    """retrain_restore_absent_classes in a real retrain with interpolation: the missed
+    class's head rows are the initial ones, the shown class's are interpolated, and the
+    retrain's own weights (kept beside) are the trained ones."""
+    from eal.detector.weights import read_weights
+
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                            retrain_interpolation=0.5, retrain_restore_absent_classes=True)
+    said = []
+    det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
+    det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1")  # class "b" is missed
+    initial = read_weights(det.initial_weights).state
+    trained = read_weights(det.retrained_weights).state
+    adapted = read_weights(det.weights).state
+    rows = class_rows(det.detection_model)
+    mixed = interpolate(initial, trained, 0.5)
+    for name in rows:
+        torch.testing.assert_close(adapted[name][1], initial[name][1], rtol=0, atol=0)
+        torch.testing.assert_close(adapted[name][0], mixed[name][0], rtol=0, atol=0)
+    assert any(not torch.equal(trained[name][1], initial[name][1]) for name in rows)
+    assert any("initial head rows kept for 1 of 2 classes" in line for line in said)
 
 
 def _dataset(root: Path, n: int, cls: int = 0) -> Path:

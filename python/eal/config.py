@@ -141,6 +141,8 @@ ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolatio
                                               ("detector", "retrain_rehearsal"): 0.0,
                                               ("detector",
                                                "retrain_ignore_absent_classes"): False,
+                                              ("detector",
+                                               "retrain_restore_absent_classes"): False,
                                               ("any_house",): False}
 """Settings added after runs were recorded, by path in :meth:`RunConfig.to_dict`, with the
 default that reproduces what those runs did."""

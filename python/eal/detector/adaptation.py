@@ -11,6 +11,11 @@ keeps most of what was learnt on the new house while the initial weights hold th
 (docs/benchmarks.md, "The adaptation recipe"). Batch-norm running statistics are
 floating-point tensors and are interpolated too; integer tensors (batch norm's step counter)
 are the retrained network's.
+
+:func:`restore_classes` goes further for the classes no training frame showed: the head's
+per-class tensors (the class-logit convolutions' output rows) get back their initial values,
+so that the retrain's "never this class" is undone where it is stored per class, while the
+layers shared by all classes keep what the frames taught.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from collections.abc import Mapping
 
 from eal.errors import InputError
 
-__all__ = ["check_alpha", "interpolate"]
+__all__ = ["check_alpha", "class_rows", "interpolate", "restore_classes"]
 
 
 def check_alpha(alpha: float) -> float:
@@ -62,4 +67,61 @@ def interpolate(initial: Mapping, retrained: Mapping, alpha: float) -> dict:
             out[name] = mixed.to(new.dtype)
         else:
             out[name] = new.detach().clone()
+    return out
+
+
+def class_rows(net) -> list[str]:
+    """The state-dict names of a detection network's per-class tensors: the weight and bias
+    of the last convolution of each class branch (``cv3``, and ``one2one_cv3`` where the head
+    has one) of its detection head, whose output channel ``c`` is class ``c``'s logit.
+
+    Args:
+        net: an ultralytics detection model (``torch.nn.Module`` whose last layer has ``nc``
+            and ``cv3``).
+
+    Raises:
+        eal.InputError: the network has no such head.
+    """
+    from torch import nn
+
+    head = net.model[-1] if hasattr(net, "model") else None
+    branches = [getattr(head, name, None) for name in ("cv3", "one2one_cv3")]
+    if head is None or not hasattr(head, "nc") or branches[0] is None:
+        raise InputError("adaptation: the network has no detection head with class branches")
+    targets = {id(branch[-1]) for group in branches if group is not None for branch in group}
+    names = []
+    for name, module in net.named_modules():
+        if id(module) in targets:
+            if not isinstance(module, nn.Conv2d) or module.out_channels != head.nc:
+                raise InputError(f"adaptation: {name!r} is not a class-logit convolution")
+            names += [f"{name}.weight"] + ([f"{name}.bias"] if module.bias is not None else [])
+    return names
+
+
+def restore_classes(initial: Mapping, adapted: Mapping, rows: list[str],
+                    classes: list[int]) -> dict:
+    """``adapted`` with the rows ``classes`` of the tensors ``rows`` set back to ``initial``'s.
+
+    Args:
+        initial, adapted: state dicts of one architecture (``name -> torch.Tensor``).
+        rows: names of tensors whose first dimension is indexed by class
+            (:func:`class_rows`).
+        classes: the class indices to restore (those no training frame showed); empty: a
+            copy of ``adapted``.
+
+    Returns:
+        A new state dict; the other tensors and rows are ``adapted``'s (copied).
+
+    Raises:
+        eal.InputError: a name is missing, or a class index is outside a tensor's rows.
+    """
+    out = {name: tensor.detach().clone() for name, tensor in adapted.items()}
+    for name in rows:
+        if name not in out or name not in initial:
+            raise InputError(f"adaptation: tensor {name!r} is not in both networks")
+        n = out[name].shape[0]
+        if any(not 0 <= c < n for c in classes):
+            raise InputError(f"adaptation: class indices {classes} outside {name!r}'s {n} rows")
+        for c in classes:
+            out[name][c] = initial[name][c].to(out[name].device, out[name].dtype)
     return out

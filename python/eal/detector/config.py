@@ -95,6 +95,10 @@ class DetectorConfig:
             classes that none of its training frames shows (False: every class learns from
             every frame, as in the paper, and a class the annotations miss learns only that
             it is never there). Its logits then change only through the layers it shares.
+        retrain_restore_absent_classes: after the retrain (and the interpolation), the
+            head's per-class tensors of the classes that no annotated frame shows get back
+            their initial values (:func:`eal.detector.adaptation.restore_classes`); the
+            layers all classes share keep what the frames taught. False: as in the paper.
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -122,6 +126,7 @@ class DetectorConfig:
     retrain_interpolation: float = 1.0
     retrain_rehearsal: float = 0.0
     retrain_ignore_absent_classes: bool = False
+    retrain_restore_absent_classes: bool = False
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -151,6 +156,8 @@ class DetectorConfig:
             ("retrain_rehearsal", 0.0 <= self.retrain_rehearsal <= 100.0, "in [0, 100]"),
             ("retrain_ignore_absent_classes", isinstance(self.retrain_ignore_absent_classes, bool),
              "true or false"),
+            ("retrain_restore_absent_classes",
+             isinstance(self.retrain_restore_absent_classes, bool), "true or false"),
         ]
         for name, ok, want in checks:
             if not ok:

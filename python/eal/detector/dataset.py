@@ -12,7 +12,7 @@ import numpy as np
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
-__all__ = ["PretrainingSet", "write_yolo_dataset"]
+__all__ = ["PretrainingSet", "dataset_class_counts", "write_yolo_dataset"]
 
 
 @dataclass(frozen=True)
@@ -62,3 +62,28 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
     data.write_text(f"path: {json.dumps(str(root.resolve()))}\ntrain: images\nval: images\n"
                     f"names:\n{entries}")
     return data
+
+
+def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
+    """How many boxes of each class the labels of a YOLO dataset eal wrote hold
+    (``labels/*.txt`` beside its ``data.yaml``): int64 ``(classes,)``.
+
+    Raises:
+        InputError: no labels folder, or a label line that is not a class in range.
+    """
+    folder = Path(data_yaml).parent / "labels"
+    if not folder.is_dir():
+        raise InputError(f"dataset: {str(data_yaml)!r} has no labels folder beside it")
+    counts = np.zeros(int(classes), np.int64)
+    for label in sorted(folder.glob("*.txt")):
+        if label.is_symlink():
+            continue
+        for n, line in enumerate(label.read_text().splitlines(), start=1):
+            if not line.strip():
+                continue
+            token = line.split()[0]
+            if not token.isdigit() or int(token) >= classes:
+                raise InputError(f"dataset: {str(label)!r} line {n}: {token!r} is not a class "
+                                 f"in 0-{classes - 1}")
+            counts[int(token)] += 1
+    return counts

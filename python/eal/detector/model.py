@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
-from eal.detector.adaptation import check_alpha, interpolate
+from eal.detector.adaptation import check_alpha, class_rows, interpolate, restore_classes
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
+from eal.detector.dataset import dataset_class_counts
 from eal.detector.training import train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
@@ -185,6 +186,7 @@ class Detector:
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
         initial = read_weights(self.initial_weights)
+        annotations = Path(data_yaml)
         if self.config.retrain_rehearsal > 0:
             data_yaml = self._with_rehearsal(Path(data_yaml), tag)
         retrained = self.train_from(initial, data_yaml, self.config.retrain_epochs,
@@ -196,11 +198,21 @@ class Detector:
                                          self.config.retrain_ignore_absent_classes))
         self.retrained_weights = retrained
         alpha = check_alpha(self.config.retrain_interpolation)
+        absent = []
+        if self.config.retrain_restore_absent_classes:
+            counts = dataset_class_counts(annotations, len(self.class_names))
+            absent = [c for c in range(len(counts)) if counts[c] == 0]
         adapted = retrained
-        if alpha < 1.0:
+        if alpha < 1.0 or absent:
             trained = read_weights(retrained)
-            adapted = write_weights(retrained.with_name(f"adapted{SUFFIX}"),
-                                    interpolate(initial.state, trained.state, alpha),
+            state = interpolate(initial.state, trained.state, alpha)
+            if absent:
+                state = restore_classes(initial.state, state, class_rows(self._net), absent)
+                if self.progress is not None:
+                    self.progress(f"  {tag}: initial head rows kept for {len(absent)} of "
+                                  f"{len(self.class_names)} classes (no annotated frame "
+                                  f"shows them)")
+            adapted = write_weights(retrained.with_name(f"adapted{SUFFIX}"), state,
                                     trained.architecture, self.class_names)
         self.load(adapted)
         return adapted

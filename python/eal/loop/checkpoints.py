@@ -234,5 +234,6 @@ def save_round_weights(run_dir: RunDir, r: int, detector, detector_config,
             "nominal_batch": cfg.retrain_nominal_batch, "freeze": cfg.retrain_freeze,
             "interpolation_alpha": cfg.retrain_interpolation,
             "rehearsal_ratio": cfg.retrain_rehearsal,
-            "ignore_absent_classes": cfg.retrain_ignore_absent_classes},
+            "ignore_absent_classes": cfg.retrain_ignore_absent_classes,
+            "restore_absent_classes": cfg.retrain_restore_absent_classes},
     })
