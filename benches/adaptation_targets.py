@@ -19,14 +19,6 @@ from pathlib import Path
 import numpy as np
 
 
-def _shown_classes(run_dir: Path) -> set[int]:
-    shown: set[int] = set()
-    for label in (run_dir / "annotations" / "labels").glob("*.txt"):
-        shown |= {int(line.split()[0]) for line in label.read_text().splitlines()
-                  if line.strip()}
-    return shown
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path)
@@ -35,6 +27,7 @@ def main() -> None:
 
     from scipy.stats import spearmanr
 
+    from eal.detector.dataset import dataset_class_counts
     from eal.evaluation import annotated_split
     from eal.experiments.aggregate import interquartile_mean, probability_of_improvement
     from eal.experiments.runs import find_runs
@@ -50,7 +43,8 @@ def main() -> None:
         ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
         ap_last = np.array([np.nan if v is None else v for v in r.rounds[-1]["ap50"]],
                            np.float64)
-        _, missed = annotated_split(ap0, _shown_classes(r.path))
+        shown = dataset_class_counts(r.path / "annotations" / "data.yaml", len(ap0))
+        _, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
         missed_counts.append(len(missed))
         gains.append(r.metric(-1, "map50") - r.metric(0, "map50"))
         if missed:

@@ -201,7 +201,7 @@ class Detector:
         absent = []
         if self.config.retrain_restore_absent_classes:
             counts = dataset_class_counts(annotations, len(self.class_names))
-            absent = [c for c in range(len(counts)) if counts[c] == 0]
+            absent = np.flatnonzero(counts == 0).tolist()
         adapted = retrained
         if alpha < 1.0 or absent:
             trained = read_weights(retrained)
