@@ -3,10 +3,12 @@ at round 0, round 1 and the last round; the AP50 the held-out classes that no an
 shows lose by the last round; the rank correlation of the number of such classes with a
 run's gain; and P(Oracle > Random) with its interval.
 
-    python benches/adaptation_targets.py RUNS_DIR [--out FILE.json]
+    python benches/adaptation_targets.py RUNS_DIR [RUNS_DIR ...] [--out FILE.json]
 
-RUNS_DIR is a folder of run folders (``eal sweep --out``): the classes a run's annotations
-show are read from its ``annotations/labels``; everything else from ``metrics.json``.
+Each RUNS_DIR is a folder of run folders (``eal sweep --out``), pooled: the classes a run's
+annotations show are read from its ``annotations/labels``; everything else from
+``metrics.json``. The JSON keeps each run's row (``per_run``: missed classes, gain, what the
+missed classes lose) so that later runs can be pooled with these without their folders.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", type=Path)
+    parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
@@ -33,11 +35,11 @@ def main() -> None:
     from eal.experiments.runs import find_runs
     from eal.method_names import method_name
 
-    runs = find_runs(args.runs)
+    runs = [r for folder in args.runs for r in find_runs(folder)]
     if not runs:
-        raise SystemExit(f"targets: no finished run under {args.runs}")
+        raise SystemExit(f"targets: no finished run under {', '.join(map(str, args.runs))}")
     by_method = defaultdict(list)
-    missed_counts, gains, losses = [], [], []
+    missed_counts, gains, losses, per_run = [], [], [], []
     for r in runs:
         by_method[r.method].append(r)
         ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
@@ -47,9 +49,13 @@ def main() -> None:
         _, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
         missed_counts.append(len(missed))
         gains.append(r.metric(-1, "map50") - r.metric(0, "map50"))
-        if missed:
-            losses.append(float(np.mean(np.nan_to_num(ap_last[missed])
-                                        - np.nan_to_num(ap0[missed]))))
+        loss = (float(np.mean(np.nan_to_num(ap_last[missed]) - np.nan_to_num(ap0[missed])))
+                if missed else None)
+        if loss is not None:
+            losses.append(loss)
+        per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
+                        "seed": r.seed, "missed_classes": len(missed), "gain": gains[-1],
+                        "missed_class_loss": loss})
     rows = []
     for method, members in sorted(by_method.items()):
         def iqm(k, members=members):
@@ -76,11 +82,13 @@ def main() -> None:
 
         p, lo, hi = probability_of_improvement(strata(oracle), strata(random), seed=0)
         result["p_oracle_beats_random"] = {"p": p, "low": lo, "high": hi}
+    result["per_run"] = per_run
     for row in rows:
         print(f"{row['method']:>40}: {row['runs']} runs, IQM {row['round0']:.3f} -> "
               f"{row['round1']:.3f} -> {row['final']:.3f} (gain {row['gain']:+.3f})"
               f"{' DIP' if row['dip_at_round1'] else ''}")
-    print(json.dumps({k: v for k, v in result.items() if k != "methods"}, indent=1))
+    print(json.dumps({k: v for k, v in result.items() if k not in ("methods", "per_run")},
+                     indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n")
 

@@ -141,7 +141,7 @@ def test_a_folder_of_both_sweeps_gets_one_figure_per_comparison(tmp_path):
         _fake_run(tmp_path, "random", 1000, seed, 0.3)
         _fake_run(tmp_path, "discrepancy", 1000, seed, 0.4, agent="frontier")
     text = make_report(tmp_path, repetitions=100).read_text()
-    assert "Too few runs" not in text  # 2 seeds of the house
+    assert "Too few runs" not in text and "(no interval)" not in text  # 2 seeds a house
     assert "### Scores with the Adaptive agent" in text
     assert "### Agents with Prediction Discrepancy" in text
     for k in (1, 2):
@@ -165,7 +165,13 @@ def test_one_seed_a_house_is_flagged(tmp_path):
     for house in (1000, 1001):
         _fake_run(tmp_path, "discrepancy", house, 0, 0.5)
         _fake_run(tmp_path, "random", house, 0, 0.3)
-    assert "Too few runs for intervals" in make_report(tmp_path, repetitions=50).read_text()
+    text = make_report(tmp_path, repetitions=50).read_text()
+    assert "Too few runs for intervals" in text
+    # Table I's cells and the probability of improvement say there is no interval rather
+    # than printing a zero-width one.
+    table = [line for line in text.splitlines() if line.startswith("| yolo")]
+    assert len(table) == 2 + 2 and all("(no interval)" in line for line in table)
+    assert not any("[" in line for line in table)
 
 
 def test_repeat_pairs_configurations_and_measures_the_noise_by_hand(tmp_path):

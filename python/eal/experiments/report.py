@@ -48,7 +48,11 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
-def _fmt(point: float, low: float, high: float) -> str:
+def _fmt(point: float, low: float, high: float, *, resampled: bool = True) -> str:
+    """``point [low, high]``; without ``resampled`` (one run of a house: the stratified
+    bootstrap has nothing to resample, so low = high = point) the point alone, said so."""
+    if not resampled:
+        return f"{point:.3f} (no interval)"
     return f"{point:.3f} [{low:.3f}, {high:.3f}]"
 
 
@@ -97,7 +101,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         curves[(model, method)] = np.array(points)
     write_csv(out / "map50_by_round.csv", curve_rows)
 
-    table_rows = []
+    table_rows, resampled = [], {}
     for (model, method), members in sorted(groups.items()):
         def per_round_objects(r):
             return float(np.mean([r.metric(k, "object_annotations")
@@ -111,6 +115,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
             return 100.0 * float(np.mean(values)) if values else 0.0
 
         row = {"model": model, "method": method, "runs": len(members)}
+        resampled[(model, method)] = _strata(members, lambda r: 0.0).shape[1] > 1
         for name, fn in (("object_annotations", per_round_objects),
                          ("class_entropy_bits", final_entropy), ("f1_annot_pct", early_f1)):
             p, lo, hi = stratified_bootstrap_ci(_strata(members, fn), repetitions=repetitions,
@@ -176,8 +181,9 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
            "of improvement needs both methods on the same houses.", ""]
           if not_compared else []),
         *([f"**Too few runs for intervals:** some method has {fewest} run(s) of a house; the "
-           "bootstrap resamples seeds within each house, so its intervals have no width, and "
-           "probabilities of improvement of 0 or 1 from so few runs overstate the power.", ""]
+           "bootstrap resamples seeds within each house, so its numbers below have no "
+           "interval (the CSV files give low = high), and probabilities of improvement of 0 "
+           "or 1 from so few runs overstate the power.", ""]
           if fewest < 2 else []),
         f"![mAP50 per round]({figure.name})", "",
         *[line for title, path in panels for line in (f"### {title}", "",
@@ -188,7 +194,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         "| --- | --- | --- | --- | --- | --- |",
     ]
     for row in table_rows:
-        cells = [_fmt(row[n], row[f"{n}_low"], row[f"{n}_high"])
+        cells = [_fmt(row[n], row[f"{n}_low"], row[f"{n}_high"],
+                      resampled=resampled[(row["model"], row["method"])])
                  for n in ("object_annotations", "class_entropy_bits", "f1_annot_pct")]
         lines.append(f"| {markdown_text(row['model'])} | {markdown_text(row['method'])} | "
                      f"{row['runs']} | "
@@ -200,11 +207,13 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
                   "(Hanley-McNeil standard error; - : a tie, no number of runs separates it).",
                   "", "| model | X | Y | P(X > Y) | runs each | runs each to separate |",
                   "| --- | --- | --- | --- | --- | --- |"]
-        lines += [f"| {markdown_text(r['model'])} | {markdown_text(r['x'])} | "
-                  f"{markdown_text(r['y'])} | "
-                  f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'])} | {r['runs']} | "
-                  f"{'-' if r['runs_to_separate'] is None else r['runs_to_separate']} |"
-                  for r in poi_rows]
+        for r in poi_rows:
+            both = resampled[(r["model"], r["x"])] and resampled[(r["model"], r["y"])]
+            lines.append(f"| {markdown_text(r['model'])} | {markdown_text(r['x'])} | "
+                         f"{markdown_text(r['y'])} | "
+                         f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'], resampled=both)}"
+                         f" | {r['runs']} | "
+                         f"{'-' if r['runs_to_separate'] is None else r['runs_to_separate']} |")
     report = out / "report.md"
     atomic_write_bytes(report, ("\n".join(lines) + "\n").encode())
     return report
