@@ -288,3 +288,52 @@ def test_the_adaptation_bench_retrains_on_a_runs_selections_in_round_order(tmp_p
     (unfinished / "metrics.json").write_text('{"rounds": [{"round": 0}]}')
     with pytest.raises(SystemExit, match="not a finished run"):
         bench._selected_views(unfinished, 64)
+
+
+def _targets_run(folder: Path, score: str, house: int, ap50: tuple[list, list],
+                 labelled: list[int]) -> None:
+    """A finished two-round run as ``benches/adaptation_targets.py`` reads it: config,
+    metrics with per-class AP50 at round 0 and the last round, and annotation labels."""
+    import json
+
+    run = folder / f"{score}-adaptive-h{house}-s0"
+    (run / "annotations" / "labels").mkdir(parents=True)
+    (run / "annotations" / "data.yaml").write_text("names: [a, b, c]\n")
+    (run / "annotations" / "labels" / "f0.txt").write_text(
+        "".join(f"{c} 0.5 0.5 0.1 0.1\n" for c in labelled))
+    (run / "config.json").write_text(json.dumps(
+        {"score": score, "agent": "adaptive", "house": house, "seed": 0, "rounds": 2,
+         "detector": {"model": "yolov5nu.yaml"}}))
+    first, last = ap50
+    middle = ((np.array(first) + np.array(last)) / 2).tolist()
+    rounds = [{"round": k, "map50": float(np.nanmean(ap)), "ap50": ap,
+               "object_annotations": 3 * k, "class_entropy_bits": 1.0,
+               "f1_annot": 0.5 if k else None}
+              for k, ap in enumerate([first, middle, last])]
+    (run / "metrics.json").write_text(json.dumps({"rounds": rounds}))
+
+
+def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    # House 1000 annotates classes 0 and 1: class 2 (AP 0.6 -> 0.2) is missed, loss -0.4.
+    # House 1001, in a second folder, annotates every class: nothing missed.
+    _targets_run(tmp_path / "a", "discrepancy", 1000, ([0.5, 0.5, 0.6], [0.7, 0.7, 0.2]),
+                 [0, 1])
+    _targets_run(tmp_path / "b", "discrepancy", 1001, ([0.5, 0.5, 0.6], [0.8, 0.8, 0.8]),
+                 [0, 1, 2])
+    out = tmp_path / "targets.json"
+    monkeypatch.setattr(sys, "argv", ["adaptation_targets.py", str(tmp_path / "a"),
+                                      str(tmp_path / "b"), "--out", str(out)])
+    _bench("adaptation_targets").main()
+    result = json.loads(out.read_text())
+    assert result["runs"] == 2
+    rows = {row["house"]: row for row in result["per_run"]}
+    assert rows[1000]["missed_classes"] == 1 and rows[1001]["missed_classes"] == 0
+    assert rows[1000]["missed_class_loss"] == pytest.approx(-0.4)
+    assert rows[1001]["missed_class_loss"] is None
+    assert rows[1001]["gain"] == pytest.approx(0.8 - np.mean([0.5, 0.5, 0.6]))
+    assert result["missed_class_loss"] == {"runs_with_missed": 1,
+                                           "mean": pytest.approx(-0.4)}
+    assert result["missed_classes_vs_gain_spearman"] == pytest.approx(-1.0)
