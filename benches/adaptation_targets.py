@@ -39,7 +39,7 @@ def main() -> None:
     if not runs:
         raise SystemExit(f"targets: no finished run under {', '.join(map(str, args.runs))}")
     by_method = defaultdict(list)
-    missed_counts, gains, losses, per_run = [], [], [], []
+    per_run = []
     for r in runs:
         by_method[r.method].append(r)
         ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
@@ -47,15 +47,15 @@ def main() -> None:
                            np.float64)
         shown = dataset_class_counts(r.path / "annotations" / "data.yaml", len(ap0))
         _, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
-        missed_counts.append(len(missed))
-        gains.append(r.metric(-1, "map50") - r.metric(0, "map50"))
         loss = (float(np.mean(np.nan_to_num(ap_last[missed]) - np.nan_to_num(ap0[missed])))
                 if missed else None)
-        if loss is not None:
-            losses.append(loss)
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
-                        "seed": r.seed, "missed_classes": len(missed), "gain": gains[-1],
+                        "seed": r.seed, "missed_classes": len(missed),
+                        "gain": r.metric(-1, "map50") - r.metric(0, "map50"),
                         "missed_class_loss": loss})
+    missed_counts = [row["missed_classes"] for row in per_run]
+    gains = [row["gain"] for row in per_run]
+    losses = [row["missed_class_loss"] for row in per_run if row["missed_class_loss"] is not None]
     rows = []
     for method, members in sorted(by_method.items()):
         def iqm(k, members=members):

@@ -88,6 +88,10 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     for r in runs:
         groups[(r.model, r.method)].append(r)
     n_rounds = min(len(r.rounds) for r in runs)
+    # Runs of each house a method's bootstrap resamples (houses cut to the fewest): with one,
+    # its intervals have no width.
+    runs_a_house = {key: _strata(members, lambda r: 0.0).shape[1]
+                    for key, members in groups.items()}
 
     curve_rows, curves = [], {}
     for (model, method), members in sorted(groups.items()):
@@ -101,7 +105,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         curves[(model, method)] = np.array(points)
     write_csv(out / "map50_by_round.csv", curve_rows)
 
-    table_rows, resampled = [], {}
+    table_rows = []
     for (model, method), members in sorted(groups.items()):
         def per_round_objects(r):
             return float(np.mean([r.metric(k, "object_annotations")
@@ -115,7 +119,6 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
             return 100.0 * float(np.mean(values)) if values else 0.0
 
         row = {"model": model, "method": method, "runs": len(members)}
-        resampled[(model, method)] = _strata(members, lambda r: 0.0).shape[1] > 1
         for name, fn in (("object_annotations", per_round_objects),
                          ("class_entropy_bits", final_entropy), ("f1_annot_pct", early_f1)):
             p, lo, hi = stratified_bootstrap_ci(_strata(members, fn), repetitions=repetitions,
@@ -148,7 +151,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
                              "runs_to_separate": runs_to_separate(p)})
     write_csv(out / "probability_of_improvement.csv", poi_rows)
 
-    fewest = min(_strata(members, lambda r: 0.0).shape[1] for members in groups.values())
+    fewest = min(runs_a_house.values())
     figure = _figure(curves, out / "map50_by_round.png")
     panels = []
     groups_of = comparisons(sorted({method for _, method in curves}))
@@ -195,7 +198,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     ]
     for row in table_rows:
         cells = [_fmt(row[n], row[f"{n}_low"], row[f"{n}_high"],
-                      resampled=resampled[(row["model"], row["method"])])
+                      resampled=runs_a_house[(row["model"], row["method"])] > 1)
                  for n in ("object_annotations", "class_entropy_bits", "f1_annot_pct")]
         lines.append(f"| {markdown_text(row['model'])} | {markdown_text(row['method'])} | "
                      f"{row['runs']} | "
@@ -208,7 +211,8 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
                   "", "| model | X | Y | P(X > Y) | runs each | runs each to separate |",
                   "| --- | --- | --- | --- | --- | --- |"]
         for r in poi_rows:
-            both = resampled[(r["model"], r["x"])] and resampled[(r["model"], r["y"])]
+            both = min(runs_a_house[(r["model"], r["x"])],
+                       runs_a_house[(r["model"], r["y"])]) > 1
             lines.append(f"| {markdown_text(r['model'])} | {markdown_text(r['x'])} | "
                          f"{markdown_text(r['y'])} | "
                          f"{_fmt(r['p_x_beats_y'], r['ci_low'], r['ci_high'], resampled=both)}"
