@@ -32,7 +32,7 @@ def main() -> None:
     from eal.detector.dataset import dataset_class_counts
     from eal.evaluation import annotated_split
     from eal.experiments.aggregate import interquartile_mean, probability_of_improvement
-    from eal.experiments.runs import find_runs
+    from eal.experiments.runs import find_runs, runs_left_out, strata
     from eal.method_names import method_name
 
     runs = [r for folder in args.runs for r in find_runs(folder)]
@@ -73,15 +73,14 @@ def main() -> None:
     oracle = [r for r in runs if r.method.startswith("oracle /")]
     random = [r for r in runs if r.method.startswith("random /")]
     if oracle and random:
-        def strata(members):
-            by_house = defaultdict(list)
-            for m in sorted(members, key=lambda m: (m.house, m.seed)):
-                by_house[m.house].append(m.metric(-1, "map50"))
-            n = min(len(v) for v in by_house.values())
-            return np.array([v[:n] for _, v in sorted(by_house.items())])
+        def final(r):
+            return r.metric(-1, "map50")
 
-        p, lo, hi = probability_of_improvement(strata(oracle), strata(random), seed=0)
-        result["p_oracle_beats_random"] = {"p": p, "low": lo, "high": hi}
+        p, lo, hi = probability_of_improvement(strata(oracle, final), strata(random, final),
+                                               seed=0)
+        result["p_oracle_beats_random"] = {"p": p, "low": lo, "high": hi,
+                                           "runs_left_out": runs_left_out(oracle)
+                                           + runs_left_out(random)}
     result["per_run"] = per_run
     for row in rows:
         print(f"{row['method']:>40}: {row['runs']} runs, IQM {row['round0']:.3f} -> "

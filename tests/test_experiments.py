@@ -174,6 +174,31 @@ def test_one_seed_a_house_is_flagged(tmp_path):
     assert not any("[" in line for line in table)
 
 
+def test_strata_cut_houses_to_the_fewest_runs_and_the_report_says_how_many(tmp_path):
+    from eal.experiments.runs import runs_left_out, strata
+
+    # House 1000 has seeds 0-2 of discrepancy, house 1001 seeds 0-1: seed 2 is left out.
+    for seed in (0, 1, 2):
+        _fake_run(tmp_path, "discrepancy", 1000, seed, 0.5 + 0.01 * seed)
+    for seed in (0, 1):
+        _fake_run(tmp_path, "discrepancy", 1001, seed, 0.6 + 0.01 * seed)
+        _fake_run(tmp_path, "random", 1000, seed, 0.3)
+        _fake_run(tmp_path, "random", 1001, seed, 0.3)
+    runs = find_runs(tmp_path)
+    mine = [r for r in runs if r.method == "discrepancy / adaptive"]
+    grid = strata(mine, lambda r: r.metric(-1, "map50"))
+    assert grid.dtype == np.float64
+    np.testing.assert_allclose(grid, [[0.50, 0.51], [0.60, 0.61]])
+    assert runs_left_out(mine) == 1
+    assert runs_left_out([r for r in runs if r.method == "random / adaptive"]) == 0
+    with pytest.raises(eal.InputError):
+        strata([], lambda r: 0.0)
+    text = make_report(tmp_path, repetitions=50).read_text()
+    assert "**Runs left out:**" in text and "discrepancy / adaptive (yolov5nu.yaml) 1 of 5" in text
+    assert "random / adaptive (yolov5nu.yaml)" not in text.split("**Runs left out:**")[1] \
+        .split("\n")[0]
+
+
 def test_repeat_pairs_configurations_and_measures_the_noise_by_hand(tmp_path):
     from eal.experiments.repeat import execution_noise, make_repeat_report, pair_runs
 

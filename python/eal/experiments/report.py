@@ -26,22 +26,15 @@ from eal.experiments.runs import (
     check_same_settings,
     distinct_runs,
     find_runs,
+    runs_left_out,
     source_folder,
+    strata,
     write_runs_table,
 )
 from eal.files import atomic_write_bytes, markdown_text, write_csv
 from eal.method_names import comparisons, method_labels, method_name, paper_names
 
 __all__ = ["make_report"]
-
-
-def _strata(runs: list[RunRecord], value) -> np.ndarray:
-    """(n_houses, n_seeds) of ``value(run)``; houses with more seeds are cut to the fewest."""
-    by_house: dict[int, list[float]] = defaultdict(list)
-    for r in sorted(runs, key=lambda r: (r.house, r.seed)):
-        by_house[r.house].append(value(r))
-    n = min(len(v) for v in by_house.values())
-    return np.array([v[:n] for _, v in sorted(by_house.items())], np.float64)
 
 
 def _count(n: int, noun: str) -> str:
@@ -90,14 +83,15 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     n_rounds = min(len(r.rounds) for r in runs)
     # Runs of each house a method's bootstrap resamples (houses cut to the fewest): with one,
     # its intervals have no width.
-    runs_a_house = {key: _strata(members, lambda r: 0.0).shape[1]
+    runs_a_house = {key: strata(members, lambda r: 0.0).shape[1]
                     for key, members in groups.items()}
+    left_out = {key: runs_left_out(members) for key, members in sorted(groups.items())}
 
     curve_rows, curves = [], {}
     for (model, method), members in sorted(groups.items()):
         points = []
         for k in range(n_rounds):
-            s = _strata(members, lambda r, k=k: r.metric(k, "map50"))
+            s = strata(members, lambda r, k=k: r.metric(k, "map50"))
             p, lo, hi = stratified_bootstrap_ci(s, repetitions=repetitions, seed=seed)
             points.append((p, lo, hi))
             curve_rows.append({"model": model, "method": method, "round": k, "iqm_map50": p,
@@ -121,7 +115,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         row = {"model": model, "method": method, "runs": len(members)}
         for name, fn in (("object_annotations", per_round_objects),
                          ("class_entropy_bits", final_entropy), ("f1_annot_pct", early_f1)):
-            p, lo, hi = stratified_bootstrap_ci(_strata(members, fn), repetitions=repetitions,
+            p, lo, hi = stratified_bootstrap_ci(strata(members, fn), repetitions=repetitions,
                                                 seed=seed)
             row |= {name: p, f"{name}_low": lo, f"{name}_high": hi}
         table_rows.append(row)
@@ -137,7 +131,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         for b in keys:
             if a == b or a[0] != b[0]:
                 continue
-            xa, xb = _strata(groups[a], final_map50), _strata(groups[b], final_map50)
+            xa, xb = strata(groups[a], final_map50), strata(groups[b], final_map50)
             houses_a, houses_b = ({r.house for r in groups[k]} for k in (a, b))
             if houses_a != houses_b:
                 if a < b:
@@ -183,6 +177,13 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
         *([f"**Houses not compared:** {markdown_text('; '.join(not_compared))}. A probability "
            "of improvement needs both methods on the same houses.", ""]
           if not_compared else []),
+        *(["**Runs left out:** the bootstrap resamples each house's runs and needs as many "
+           "of every house, so a house with more runs than a method's fewest is cut to that "
+           "many (its highest seeds) in the curves, Table I and the comparisons: "
+           + markdown_text("; ".join(f"{method} ({model}) {n} of {len(groups[model, method])}"
+                                     for (model, method), n in left_out.items() if n))
+           + ".", ""]
+          if any(left_out.values()) else []),
         *([f"**Too few runs for intervals:** some method has {fewest} run(s) of a house; the "
            "bootstrap resamples seeds within each house, so its numbers below have no "
            "interval (the CSV files give low = high), and probabilities of improvement of 0 "

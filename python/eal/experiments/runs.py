@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import csv
 import json
-from collections import defaultdict
-from collections.abc import Sequence
+from collections import Counter, defaultdict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,8 +28,10 @@ __all__ = [
     "check_same_settings",
     "distinct_runs",
     "find_runs",
+    "runs_left_out",
     "settings_fingerprint",
     "source_folder",
+    "strata",
     "write_runs_table",
 ]
 
@@ -236,6 +238,29 @@ def distinct_runs(runs: Sequence[RunRecord]) -> tuple[list[RunRecord], int]:
                              "metrics (a runs.csv written before it was executed again?); "
                              "give one of them")
     return list(kept.values()), len(runs) - len(kept)
+
+
+def strata(runs: Sequence[RunRecord], value: Callable[[RunRecord], float]) -> np.ndarray:
+    """``value(run)`` of one method's ``runs`` as the stratified bootstrap reads them: a
+    float64 array of shape (n_houses, n_runs_a_house), one row per house in increasing order,
+    each row in seed order. The bootstrap resamples within a house and needs as many runs of
+    every house, so a house with more runs than the fewest is cut to that many, its highest
+    seeds dropped (:func:`runs_left_out` counts them)."""
+    if not runs:
+        raise InputError("strata: no runs")
+    by_house: dict[int, list[float]] = defaultdict(list)
+    for r in sorted(runs, key=lambda r: (r.house, r.seed)):
+        by_house[r.house].append(value(r))
+    n = min(len(v) for v in by_house.values())
+    return np.array([v[:n] for _, v in sorted(by_house.items())], np.float64)
+
+
+def runs_left_out(runs: Sequence[RunRecord]) -> int:
+    """How many of one method's ``runs`` :func:`strata` drops: the runs of each house beyond
+    the fewest any house has."""
+    per_house = Counter(r.house for r in runs)
+    fewest = min(per_house.values(), default=0)
+    return sum(n - fewest for n in per_house.values())
 
 
 def check_same_settings(runs: Sequence[RunRecord], what: str = "report") -> None:
