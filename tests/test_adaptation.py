@@ -97,7 +97,7 @@ def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
     (tmp_path / "d" / "labels" / "bad.txt").write_text("7 0.5 0.5 0.1 0.1\n")
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
         dataset_class_counts(data, 2)
-    with pytest.raises(eal.InputError, match="no labels folder"):
+    with pytest.raises(eal.InputError, match=r"neither a labels folder nor a train\.txt"):
         dataset_class_counts(tmp_path / "data.yaml", 2)
 
 
@@ -154,6 +154,14 @@ def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
     assert yaml.safe_load(data.read_text())["names"] == {0: "a", 1: "b"}
     assert rehearsal_count(10.0, 8, 50) == 50  # never more than the set holds
     assert rehearsal_count(0.0, 8, 50) == 0
+    # The classes a retrain's training set shows count the rehearsal frames too.
+    from eal.detector.dataset import absent_classes, dataset_class_counts
+
+    assert dataset_class_counts(ann4, 2).tolist() == [4, 0] and absent_classes(ann4, 2) == [1]
+    assert dataset_class_counts(data, 2).tolist() == [4, 6] and absent_classes(data, 2) == []
+    (data.parent / "train.txt").unlink()
+    with pytest.raises(eal.InputError, match=r"neither a labels folder nor a train\.txt"):
+        dataset_class_counts(data, 2)
 
 
 @pytest.mark.slow
@@ -206,13 +214,20 @@ def test_classes_the_training_set_misses_get_no_classification_gradient(tmp_path
         return real_train(**kwargs)
 
     monkeypatch.setattr(model_module, "train", train_recording)
-    for ignore in (True, False):
+    said = []
+    # One rule for both absent-class options: a class the rehearsal frames show is not absent
+    # (neither ignored nor restored), one only the pretraining set shows is.
+    for k, (ignore, rehearsal) in enumerate(((True, 0.0), (False, 0.0), (True, 1.0))):
         config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
-                                retrain_ignore_absent_classes=ignore)
-        det = Detector(config, ["a", "b"], tmp_path / f"work{ignore}")
+                                retrain_ignore_absent_classes=ignore,
+                                retrain_restore_absent_classes=ignore,
+                                retrain_rehearsal=rehearsal)
+        det = Detector(config, ["a", "b"], tmp_path / f"work{k}", progress=said.append)
         det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-        det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1")  # class "b" is missed
-    assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None
+        det.retrain(_dataset(tmp_path / f"ann{k}", 4, cls=0), "r1")  # "b" is not annotated
+    assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None and seen[2].tolist() == [1.0, 1.0]
+    restored = [line for line in said if "initial head rows kept" in line]
+    assert len(restored) == 1 and "for 1 of 2 classes" in restored[0]
 
     def cls_grads(class_weights):
         torch.manual_seed(0)

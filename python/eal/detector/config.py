@@ -96,7 +96,8 @@ class DetectorConfig:
             every frame, as in the paper, and a class the annotations miss learns only that
             it is never there). Its logits then change only through the layers it shares.
         retrain_restore_absent_classes: after the retrain (and the interpolation), the
-            head's per-class tensors of the classes that no annotated frame shows get back
+            head's per-class tensors of the classes that none of its training frames shows
+            (annotated or rehearsed, the rule ``retrain_ignore_absent_classes`` uses) get back
             their initial values (:func:`eal.detector.adaptation.restore_classes`); the
             layers all classes share keep what the frames taught. False: as in the paper.
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'

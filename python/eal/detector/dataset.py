@@ -12,7 +12,7 @@ import numpy as np
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
-__all__ = ["PretrainingSet", "dataset_class_counts", "write_yolo_dataset"]
+__all__ = ["PretrainingSet", "absent_classes", "dataset_class_counts", "write_yolo_dataset"]
 
 
 @dataclass(frozen=True)
@@ -64,20 +64,35 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
     return data
 
 
+def _label_files(data_yaml: Path) -> list[Path]:
+    """The label files of the training images of a YOLO dataset eal wrote: ``labels/*.txt``
+    beside its ``data.yaml`` (:func:`write_yolo_dataset`), or, for a dataset listing its
+    images in ``train.txt`` (:func:`eal.detector.rehearsal.write_rehearsal_dataset`), each
+    listed image's ``labels/<name>.txt`` beside its ``images/`` folder, as ultralytics finds
+    them. Links are not followed; a listed image without a label file has no boxes."""
+    root = Path(data_yaml).parent
+    folder, listing = root / "labels", root / "train.txt"
+    if folder.is_dir():
+        return [p for p in sorted(folder.glob("*.txt")) if not p.is_symlink()]
+    if listing.is_file() and not listing.is_symlink():
+        images = [Path(line.strip()) for line in listing.read_text().splitlines()
+                  if line.strip()]
+        labels = [image.parent.parent / "labels" / f"{image.stem}.txt" for image in images]
+        return [p for p in labels if p.is_file() and not p.is_symlink()]
+    raise InputError(f"dataset: {str(data_yaml)!r} has neither a labels folder nor a "
+                     "train.txt beside it")
+
+
 def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
-    """How many boxes of each class the labels of a YOLO dataset eal wrote hold
-    (``labels/*.txt`` beside its ``data.yaml``): int64 ``(classes,)``.
+    """How many boxes of each class the training labels of a YOLO dataset eal wrote hold
+    (:func:`_label_files`: a ``labels/`` folder, or the images a ``train.txt`` lists): int64
+    ``(classes,)``.
 
     Raises:
-        InputError: no labels folder, or a label line that is not a class in range.
+        InputError: no labels, or a label line that is not a class in range.
     """
-    folder = Path(data_yaml).parent / "labels"
-    if not folder.is_dir():
-        raise InputError(f"dataset: {str(data_yaml)!r} has no labels folder beside it")
     counts = np.zeros(int(classes), np.int64)
-    for label in sorted(folder.glob("*.txt")):
-        if label.is_symlink():
-            continue
+    for label in _label_files(data_yaml):
         for n, line in enumerate(label.read_text().splitlines(), start=1):
             if not line.strip():
                 continue
@@ -87,3 +102,10 @@ def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
                                  f"in 0-{classes - 1}")
             counts[int(token)] += 1
     return counts
+
+
+def absent_classes(data_yaml: Path, classes: int) -> list[int]:
+    """The classes (indices in ``0..classes-1``, increasing) that no training label of the
+    dataset shows (:func:`dataset_class_counts`): those the adaptation's
+    ``retrain_ignore_absent_classes`` and ``retrain_restore_absent_classes`` act on."""
+    return np.flatnonzero(dataset_class_counts(data_yaml, classes) == 0).tolist()

@@ -16,7 +16,7 @@ from eal.detector.adaptation import check_alpha, class_rows, interpolate, restor
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
-from eal.detector.dataset import dataset_class_counts
+from eal.detector.dataset import absent_classes
 from eal.detector.training import train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
@@ -186,22 +186,24 @@ class Detector:
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
         initial = read_weights(self.initial_weights)
-        annotations = Path(data_yaml)
         if self.config.retrain_rehearsal > 0:
             data_yaml = self._with_rehearsal(Path(data_yaml), tag)
-        retrained = self.train_from(initial, data_yaml, self.config.retrain_epochs,
-                                     self.config.retrain_lr, tag,
-                                     warmup_epochs=self.config.retrain_warmup_epochs,
-                                     nominal_batch=self.config.retrain_nominal_batch,
-                                     freeze=self.config.retrain_freeze,
-                                     ignore_absent_classes=(
-                                         self.config.retrain_ignore_absent_classes))
+        # One rule for both options: a class is absent when no frame the retrain trains on
+        # (the annotations and any rehearsal frames) shows it.
+        cfg = self.config
+        missing = (absent_classes(data_yaml, len(self.class_names))
+                   if cfg.retrain_ignore_absent_classes or cfg.retrain_restore_absent_classes
+                   else [])
+        retrained = self.train_from(initial, data_yaml, cfg.retrain_epochs, cfg.retrain_lr, tag,
+                                     warmup_epochs=cfg.retrain_warmup_epochs,
+                                     nominal_batch=cfg.retrain_nominal_batch,
+                                     freeze=cfg.retrain_freeze,
+                                     ignored_classes=(missing
+                                                      if cfg.retrain_ignore_absent_classes
+                                                      else None))
         self.retrained_weights = retrained
-        alpha = check_alpha(self.config.retrain_interpolation)
-        absent = []
-        if self.config.retrain_restore_absent_classes:
-            counts = dataset_class_counts(annotations, len(self.class_names))
-            absent = np.flatnonzero(counts == 0).tolist()
+        alpha = check_alpha(cfg.retrain_interpolation)
+        absent = missing if cfg.retrain_restore_absent_classes else []
         adapted = retrained
         if alpha < 1.0 or absent:
             trained = read_weights(retrained)
@@ -210,7 +212,7 @@ class Detector:
                 state = restore_classes(initial.state, state, class_rows(self._net), absent)
                 if self.progress is not None:
                     self.progress(f"  {tag}: initial head rows kept for {len(absent)} of "
-                                  f"{len(self.class_names)} classes (no annotated frame "
+                                  f"{len(self.class_names)} classes (no training frame "
                                   f"shows them)")
             adapted = write_weights(retrained.with_name(f"adapted{SUFFIX}"), state,
                                     trained.architecture, self.class_names)
@@ -239,13 +241,13 @@ class Detector:
                    warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
                    mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
                    project: Path | None = None, resume: bool = False,
-                   save_period: int = 0, ignore_absent_classes: bool = False) -> Path:
+                   save_period: int = 0, ignored_classes: Sequence[int] | None = None) -> Path:
         """One ultralytics training (:func:`eal.detector.training.train`) into
         ``project/tag`` (default: ``workdir/train/tag``) from ``init`` (read weights; None:
         the configuration's yaml, randomly initialised); returns its
         ``last.safetensors``. With ``resume``, an unfinished training found there continues
-        from its last epoch; a finished one is returned as it is. ``ignore_absent_classes``:
-        the classes no training frame shows get no classification loss."""
+        from its last epoch; a finished one is returned as it is. ``ignored_classes``: class
+        indices that get no classification loss (None: ultralytics' own weighting)."""
         import time
 
         from eal.detector.training import LAST
@@ -296,7 +298,7 @@ class Detector:
         last = train(architecture=arch, class_names=self.class_names,
                      start=init.state if init is not None else None, data_yaml=data_yaml,
                      project=project, tag=tag, args=args, resume=resuming,
-                     ignore_absent_classes=ignore_absent_classes,
+                     ignored_classes=ignored_classes,
                      callbacks={"on_pretrain_routine_start": [keep_threads],
                                 "on_pretrain_routine_end": [skip_validation,
                                                             channels_last_on_cpu],

@@ -105,19 +105,21 @@ def _trainer_class():
         eal_class_names: list[str]
         eal_start: Mapping | None
         eal_resume: dict | None
-        eal_ignore_absent_classes: bool = False
+        eal_ignored_classes: tuple[int, ...] | None = None
 
         def set_class_weights(self):
-            if not self.eal_ignore_absent_classes:
+            if self.eal_ignored_classes is None:
                 return super().set_class_weights()
             # ultralytics multiplies each class's classification loss by its weight: 0 for
-            # the classes no training frame shows, so that their logits get no gradient (the
-            # frames would teach only "never this class"), 1 for the others (unchanged).
+            # the ignored classes (those no training frame shows), so that their logits get no
+            # gradient (the frames would teach only "never this class"), 1 for the others
+            # (unchanged).
             import torch
             from ultralytics.utils.torch_utils import unwrap_model
 
-            present = (self.get_class_counts() > 0).astype("float32")
-            unwrap_model(self.model).class_weights = torch.from_numpy(present).to(self.device)
+            weights = torch.ones(int(self.data["nc"]), dtype=torch.float32)
+            weights[list(self.eal_ignored_classes)] = 0.0
+            unwrap_model(self.model).class_weights = weights.to(self.device)
             return None
 
         def setup_model(self):
@@ -190,7 +192,7 @@ def _trainer_class():
 def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping | None,
           data_yaml: Path, project: Path, tag: str, args: dict[str, Any],
           callbacks: Mapping[str, Sequence[Callable]] | None = None,
-          resume: bool = False, ignore_absent_classes: bool = False) -> Path:
+          resume: bool = False, ignored_classes: Sequence[int] | None = None) -> Path:
     """Trains a network of ``architecture`` from ``start`` (a state dict; None: torch's
     random initialisation) on a YOLO dataset, into ``project/tag``.
 
@@ -199,8 +201,9 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
         callbacks: extra ultralytics callbacks by event.
         resume: continue an interrupted training found in ``project/tag`` from its last
             epoch (:func:`read_resume`); without one, train from the start.
-        ignore_absent_classes: the classification loss leaves out the classes that no frame
-            of the training set shows (their logits get no gradient).
+        ignored_classes: class indices the classification loss leaves out (their logits get
+            no gradient; :func:`eal.detector.dataset.absent_classes` gives the classes a
+            training set does not show); None: ultralytics' own class weighting.
 
     Returns:
         ``project/tag/weights/last.safetensors``: the final EMA weights.
@@ -221,7 +224,12 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
     trainer.eal_class_names = list(class_names)
     trainer.eal_start = start
     trainer.eal_resume = resume_state
-    trainer.eal_ignore_absent_classes = ignore_absent_classes
+    if ignored_classes is not None:
+        nc = len(class_names)
+        bad = [c for c in ignored_classes if not 0 <= int(c) < nc]
+        if bad:
+            raise InputError(f"training: ignored classes {bad} are not in 0-{nc - 1}")
+        trainer.eal_ignored_classes = tuple(int(c) for c in ignored_classes)
     trainer.train()
     last = Path(trainer.wdir) / LAST
     if not last.is_file():
