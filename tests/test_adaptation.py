@@ -66,8 +66,10 @@ def test_restored_classes_take_the_initial_rows_and_nothing_else(classes, width,
             if name.startswith("head") and c in restore:
                 want[c] = initial[name][c].numpy()
         np.testing.assert_array_equal(out[name].numpy(), want)
-        assert out[name] is not adapted[name]
-    np.testing.assert_array_equal(adapted["head.b"].numpy(), initial["head.b"].numpy() + 1.0)
+        # Only the restored tensors are copies; the others are shared, never changed.
+        assert (out[name] is adapted[name]) == (not name.startswith("head"))
+    for name in initial:  # neither input changed
+        np.testing.assert_array_equal(adapted[name].numpy(), initial[name].numpy() + 1.0)
 
 
 def test_class_rows_are_the_heads_class_logits_and_bad_inputs_are_refused():

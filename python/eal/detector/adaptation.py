@@ -110,15 +110,18 @@ def restore_classes(initial: Mapping, adapted: Mapping, rows: list[str],
             copy of ``adapted``.
 
     Returns:
-        A new state dict; the other tensors and rows are ``adapted``'s (copied).
+        A new state dict: the tensors of ``rows`` are copies of ``adapted``'s with those
+        rows restored; every other tensor is ``adapted``'s own (not copied: neither input
+        is changed, and a state dict of a network's size is not copied twice).
 
     Raises:
         eal.InputError: a name is missing, or a class index is outside a tensor's rows.
     """
-    out = {name: tensor.detach().clone() for name, tensor in adapted.items()}
+    out = dict(adapted)
     for name in rows:
         if name not in out or name not in initial:
             raise InputError(f"adaptation: tensor {name!r} is not in both networks")
+        out[name] = out[name].detach().clone()
         n = out[name].shape[0]
         if any(not 0 <= c < n for c in classes):
             raise InputError(f"adaptation: class indices {classes} outside {name!r}'s {n} rows")
