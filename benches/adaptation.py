@@ -17,6 +17,9 @@ and labelled by the simulator, as the run's oracle labelled it). Each
 option of the grid (the retrain's learning rate, epochs and frozen layers) retrains once per
 set; every weight-space interpolation ``alpha`` of the retrained weights with the initial
 ones (``eal.detector.adaptation.interpolate``) is then scored without further training.
+Each retrain is also offered unannotated views, four per annotated frame (another seeded
+sequence of random views, with or without objects, as a run's buffer holds about four
+unannotated views per annotated one), which the pseudo-label option draws from.
 Rows: mAP50, the mean AP50 of the held-out classes the annotations show and of those they
 miss, and the retrain's seconds. Houses 1000-1002 (the sweeps') are refused: a recipe chosen
 on them would be chosen on the comparison it is reported with.
@@ -47,14 +50,24 @@ OPTIONS = {
     "ignore-absent": {"retrain_ignore_absent_classes": True},
     # The head's rows of the classes the annotations miss get back their initial values.
     "restore-absent": {"retrain_restore_absent_classes": True},
+    # The initial detector's pseudo-labels on unannotated views (one per annotated frame, at
+    # most; boxes at 0.5 or more), among those where it sees a class the annotations miss.
+    "pseudo1": {"retrain_pseudo_labels": 1.0},
 }
+UNLABELLED_PER_ANNOTATED = 4
+"""How many unannotated views each retrain is offered per annotated frame: a run's buffer
+holds about that many (200 views a round, 40 of them annotated)."""
 DEFAULT_OPTIONS = ["lr0.01-e20-freeze10", "lr0.005-e20-freeze10", "lr0.01-e10-freeze10"]
 
 
-def _views(house: int, count: int, image_size: int, seed: int):
+def _views(house: int, count: int, image_size: int, seed: int, min_objects: int = 1,
+           stream: int | None = None):
+    """``count`` random reachable views of ``house`` with at least ``min_objects`` labelled
+    objects, and their labels; ``stream`` draws another sequence of views from the same
+    seed (the unannotated views, apart from the annotated ones)."""
     from eal.envs.suite import suite_env
 
-    rng = np.random.default_rng([seed, house])
+    rng = np.random.default_rng([seed, house] + ([] if stream is None else [stream]))
     frames, truths = [], []
     env = suite_env(house, image_size=image_size)
     try:
@@ -62,7 +75,7 @@ def _views(house: int, count: int, image_size: int, seed: int):
         while len(frames) < count:
             obs = env.teleport(int(states[rng.integers(len(states))]))
             truth = env.ground_truth()
-            if len(truth) >= 1:
+            if len(truth) >= min_objects:
                 frames.append(obs.rgb)
                 truths.append(truth)
     finally:
@@ -160,6 +173,10 @@ def main() -> None:
         else:
             house, sizes, views = source, args.sizes, "random"
             frames, truths = _views(house, max(sizes), quick.detector.image_size, args.seed)
+        # The views a retrain may pseudo-label: random views of the house (any, as a buffer
+        # holds them), apart from the annotated ones.
+        pool, _ = _views(house, UNLABELLED_PER_ANNOTATED * max(sizes),
+                         quick.detector.image_size, args.seed, min_objects=0, stream=1)
         evals = static_eval_set(house, quick.eval_frames, quick.detector.image_size)
         with tempfile.TemporaryDirectory(prefix="eal-adaptation-bench-") as work:
             initial = shipped_detector(quick.detector, Path(work) / "initial")
@@ -178,7 +195,8 @@ def main() -> None:
                     config = replace(quick.detector, **OPTIONS[option])
                     det = shipped_detector(config, Path(work) / f"{option}-{size}")
                     t = time.perf_counter()
-                    det.retrain(data, "bench")
+                    det.retrain(data, "bench",
+                                unlabelled=pool[:UNLABELLED_PER_ANNOTATED * size])
                     seconds = time.perf_counter() - t
                     retrained = {k: v.clone() for k, v in
                                  det.detection_model.state_dict().items()}
@@ -257,6 +275,7 @@ def _write(out: Path, args, rows: list[dict], seconds: float) -> None:
         "seed": args.seed,
         "selections": [str(run) for run in args.selections or []],
         "options": {k: OPTIONS[k] for k in args.options}, "torch_threads": torch.get_num_threads(),
+        "unlabelled_per_annotated": UNLABELLED_PER_ANNOTATED,
         "machine": platform.machine(), "processor": platform.processor(),
         "wall_s": round(seconds, 1), "rows": rows,
         "recipe": choose(rows) if any(r["frames"] for r in rows) else None}, indent=1) + "\n")

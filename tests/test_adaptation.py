@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 import eal
 from eal.detector import Detector, DetectorConfig, write_yolo_dataset
-from eal.detector.rehearsal import dataset_images, rehearsal_count, write_rehearsal_dataset
+from eal.detector.dataset import dataset_images
+from eal.detector.rehearsal import rehearsal_count, write_rehearsal_dataset
 from eal.envs.protocol import GroundTruth
 
 torch = pytest.importorskip("torch")
@@ -99,7 +100,7 @@ def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
     (tmp_path / "d" / "labels" / "bad.txt").write_text("7 0.5 0.5 0.1 0.1\n")
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
         dataset_class_counts(data, 2)
-    with pytest.raises(eal.InputError, match=r"neither a labels folder nor a train\.txt"):
+    with pytest.raises(eal.InputError, match=r"neither an images folder nor a train\.txt"):
         dataset_class_counts(tmp_path / "data.yaml", 2)
 
 
@@ -162,7 +163,7 @@ def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
     assert dataset_class_counts(ann4, 2).tolist() == [4, 0] and absent_classes(ann4, 2) == [1]
     assert dataset_class_counts(data, 2).tolist() == [4, 6] and absent_classes(data, 2) == []
     (data.parent / "train.txt").unlink()
-    with pytest.raises(eal.InputError, match=r"neither a labels folder nor a train\.txt"):
+    with pytest.raises(eal.InputError, match=r"neither an images folder nor a train\.txt"):
         dataset_class_counts(data, 2)
 
 

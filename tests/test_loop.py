@@ -28,6 +28,7 @@ class FakeDetector:
         self.weights = None
         self.version = 0
         self.retrained_on: list[int] = []
+        self.unlabelled_on: list[int] = []
 
     def predict(self, frames, conf=None):
         out = []
@@ -42,10 +43,12 @@ class FakeDetector:
 
         return evaluate(self.predict(frames, conf=0.001), truths, len(self.class_names))
 
-    def retrain(self, data_yaml, tag):
+    def retrain(self, data_yaml, tag, unlabelled=()):
         self.version += 1
         labels = list((Path(data_yaml).parent / "labels").glob("*.txt"))
         self.retrained_on.append(len(labels))
+        self.unlabelled_on.append(len(unlabelled))
+        assert all(f.dtype == np.uint8 and f.ndim == 3 for f in unlabelled[:2])
 
     detection_model = None
 
@@ -76,6 +79,8 @@ def test_buffer_moves_of_algorithm_1(tmp_path, resnet_file, score):
     assert len(loop.collector.trajectory) == 3 * 12  # exactly T steps a round
     assert len(loop.annotated) == 6 and det.retrained_on == [2, 4, 6]
     assert set(loop.annotated) <= set(range(len(loop.buffer)))
+    # Each retrain is offered the buffer's unannotated frames (for pseudo-labels).
+    assert det.unlabelled_on[-1] == len(loop.buffer) - 6 and min(det.unlabelled_on) > 0
     chosen = []
     for r in (1, 2, 3):
         sel = json.loads((tmp_path / "selections" / f"round_{r:02d}.json").read_text())
@@ -294,8 +299,8 @@ class SavingFakeDetector(FakeDetector):
         super().__init__(n_classes)
         self.folder = folder
 
-    def retrain(self, data_yaml, tag):
-        super().retrain(data_yaml, tag)
+    def retrain(self, data_yaml, tag, unlabelled=()):
+        super().retrain(data_yaml, tag, unlabelled)
         self.weights = self.folder / f"{tag}.safetensors"
         self.weights.parent.mkdir(parents=True, exist_ok=True)
         self.weights.write_text(str(self.version))

@@ -143,6 +143,9 @@ ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolatio
                                                "retrain_ignore_absent_classes"): False,
                                               ("detector",
                                                "retrain_restore_absent_classes"): False,
+                                              ("detector", "retrain_pseudo_labels"): 0.0,
+                                              ("detector",
+                                               "retrain_pseudo_label_conf"): 0.5,
                                               ("any_house",): False}
 """Settings added after runs were recorded, by path in :meth:`RunConfig.to_dict`, with the
 default that reproduces what those runs did."""

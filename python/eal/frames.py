@@ -24,7 +24,7 @@ import numpy as np
 
 from eal.errors import InputError
 
-__all__ = ["FrameStore"]
+__all__ = ["FrameStore", "FrameSubset"]
 
 
 def frame_file_ok(path: Path) -> bool:
@@ -202,3 +202,22 @@ class FrameStore(Sequence[np.ndarray]):
         frames = self._memory if self.folder is None and self.reader is None \
             else self._recent.values()
         return int(sum(f.nbytes for f in frames))
+
+
+class FrameSubset(Sequence[np.ndarray]):
+    """Some frames of a store (``ids``, in that order) as a sequence of their own, read from
+    the store only when indexed: a buffer's unannotated frames, say, without holding them
+    all in memory at once. Indexing takes an int or a slice (a list of frames)."""
+
+    def __init__(self, store: Sequence[np.ndarray], ids: Sequence[int]) -> None:
+        self.store = store
+        self.ids = [int(i) for i in ids]
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return [self.store[i] for i in self.ids[index]]
+        return self.store[self.ids[index]]
+

@@ -100,6 +100,13 @@ class DetectorConfig:
             (annotated or rehearsed, the rule ``retrain_ignore_absent_classes`` uses) get back
             their initial values (:func:`eal.detector.adaptation.restore_classes`); the
             layers all classes share keep what the frames taught. False: as in the paper.
+        retrain_pseudo_labels: pseudo-labels of the initial detector on the buffer's
+            unannotated frames: each retrain adds up to this many such frames per annotated
+            frame, chosen among those where the initial detector sees a class the
+            annotations miss and labelled with every box it gives at
+            ``retrain_pseudo_label_conf`` or more (0: none, the paper;
+            :mod:`eal.detector.pseudo_labels`).
+        retrain_pseudo_label_conf: the confidence a pseudo-label box needs, in ``(0, 1)``.
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -128,6 +135,8 @@ class DetectorConfig:
     retrain_rehearsal: float = 0.0
     retrain_ignore_absent_classes: bool = False
     retrain_restore_absent_classes: bool = False
+    retrain_pseudo_labels: float = 0.0
+    retrain_pseudo_label_conf: float = 0.5
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -159,6 +168,10 @@ class DetectorConfig:
              "true or false"),
             ("retrain_restore_absent_classes",
              isinstance(self.retrain_restore_absent_classes, bool), "true or false"),
+            ("retrain_pseudo_labels", 0.0 <= self.retrain_pseudo_labels <= 100.0,
+             "in [0, 100]"),
+            ("retrain_pseudo_label_conf", 0.0 < self.retrain_pseudo_label_conf < 1.0,
+             "in (0, 1)"),
         ]
         for name, ok, want in checks:
             if not ok:

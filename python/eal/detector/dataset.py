@@ -12,7 +12,16 @@ import numpy as np
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
-__all__ = ["PretrainingSet", "absent_classes", "dataset_class_counts", "write_yolo_dataset"]
+__all__ = [
+    "IMAGE_SUFFIXES",
+    "PretrainingSet",
+    "absent_classes",
+    "dataset_class_counts",
+    "dataset_images",
+    "label_file",
+    "write_image_listing",
+    "write_yolo_dataset",
+]
 
 
 @dataclass(frozen=True)
@@ -64,28 +73,65 @@ def write_yolo_dataset(root: Path, frames: Sequence[np.ndarray], truths: Sequenc
     return data
 
 
-def _label_files(data_yaml: Path) -> list[Path]:
-    """The label files of the training images of a YOLO dataset eal wrote: ``labels/*.txt``
-    beside its ``data.yaml`` (:func:`write_yolo_dataset`), or, for a dataset listing its
-    images in ``train.txt`` (:func:`eal.detector.rehearsal.write_rehearsal_dataset`), each
-    listed image's ``labels/<name>.txt`` beside its ``images/`` folder, as ultralytics finds
-    them. Links are not followed; a listed image without a label file has no boxes."""
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+"""The image files a YOLO dataset eal wrote can hold."""
+
+
+def dataset_images(data_yaml: Path) -> list[Path]:
+    """The training images of a YOLO dataset eal wrote: the files of ``images/`` beside its
+    ``data.yaml`` in name order (:func:`write_yolo_dataset`), or the images its ``train.txt``
+    lists, in its order (:func:`write_image_listing`). Links are not followed.
+
+    Raises:
+        InputError: neither an images folder nor a listing beside ``data_yaml``.
+    """
     root = Path(data_yaml).parent
-    folder, listing = root / "labels", root / "train.txt"
+    folder, listing = root / "images", root / "train.txt"
+    if folder.is_dir():
+        return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+                      and not p.is_symlink())
+    if listing.is_file() and not listing.is_symlink():
+        return [Path(line.strip()) for line in listing.read_text().splitlines()
+                if line.strip()]
+    raise InputError(f"dataset: {str(data_yaml)!r} has neither an images folder nor a "
+                     "train.txt beside it")
+
+
+def label_file(image: Path) -> Path:
+    """An image's label file, as ultralytics finds it: ``images/x.png`` ->
+    ``labels/x.txt``."""
+    image = Path(image)
+    return image.parent.parent / "labels" / f"{image.stem}.txt"
+
+
+def write_image_listing(out: Path, images: Sequence[Path], class_names: Sequence[str]) -> Path:
+    """A ``data.yaml`` in ``out`` whose training set is ``images`` (absolute paths in
+    ``out/train.txt``; each image's labels where :func:`label_file` says): one training set
+    made of several datasets' frames without copying them. Returns the ``data.yaml``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "train.txt").write_text("".join(f"{Path(p).resolve()}\n" for p in images))
+    entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
+    data = out / "data.yaml"
+    data.write_text(f"path: {json.dumps(str(out.resolve()))}\ntrain: train.txt\n"
+                    f"val: train.txt\nnames:\n{entries}")
+    return data
+
+
+def _label_files(data_yaml: Path) -> list[Path]:
+    """The label files of a YOLO dataset eal wrote: ``labels/*.txt`` beside its
+    ``data.yaml``, or, for a listing (:func:`write_image_listing`), each listed image's
+    (:func:`label_file`; an image without one has no boxes). Links are not followed."""
+    folder = Path(data_yaml).parent / "labels"
     if folder.is_dir():
         return [p for p in sorted(folder.glob("*.txt")) if not p.is_symlink()]
-    if listing.is_file() and not listing.is_symlink():
-        images = [Path(line.strip()) for line in listing.read_text().splitlines()
-                  if line.strip()]
-        labels = [image.parent.parent / "labels" / f"{image.stem}.txt" for image in images]
-        return [p for p in labels if p.is_file() and not p.is_symlink()]
-    raise InputError(f"dataset: {str(data_yaml)!r} has neither a labels folder nor a "
-                     "train.txt beside it")
+    labels = [label_file(image) for image in dataset_images(data_yaml)]
+    return [p for p in labels if p.is_file() and not p.is_symlink()]
 
 
 def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
     """How many boxes of each class the training labels of a YOLO dataset eal wrote hold
-    (:func:`_label_files`: a ``labels/`` folder, or the images a ``train.txt`` lists): int64
+    (a ``labels/`` folder, or those of the images a ``train.txt`` lists): int64
     ``(classes,)``.
 
     Raises:

@@ -178,19 +178,28 @@ class Detector:
             raise InputError(f"detector: the weights do not fit the network: {err}") from err
         self._install(self._net)
 
-    def retrain(self, data_yaml: Path, tag: str) -> Path:
+    def retrain(self, data_yaml: Path, tag: str,
+                unlabelled: Sequence[np.ndarray] = ()) -> Path:
         """Trains from the initial weights on a YOLO dataset, then adapts: with
         ``retrain_interpolation`` alpha below 1 the result is ``(1 - alpha)`` initial plus
         ``alpha`` retrained weights (:mod:`eal.detector.adaptation`). Loads the adapted
-        weights and returns their file; :attr:`retrained_weights` is the retrain's own."""
+        weights and returns their file; :attr:`retrained_weights` is the retrain's own.
+
+        ``unlabelled``: uint8 ``(H, W, 3)`` RGB frames of the house no annotation labels
+        (the buffer's others), which ``retrain_pseudo_labels`` draws from
+        (:mod:`eal.detector.pseudo_labels`); unused without it."""
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
         initial = read_weights(self.initial_weights)
-        if self.config.retrain_rehearsal > 0:
-            data_yaml = self._with_rehearsal(Path(data_yaml), tag)
-        # One rule for both options: a class is absent when no frame the retrain trains on
-        # (the annotations and any rehearsal frames) shows it.
+        annotations = Path(data_yaml)
         cfg = self.config
+        if cfg.retrain_rehearsal > 0:
+            data_yaml = self._with_rehearsal(annotations, tag)
+        if cfg.retrain_pseudo_labels > 0:
+            data_yaml = self._with_pseudo_labels(Path(data_yaml), annotations, unlabelled, tag,
+                                                 initial)
+        # One rule for both options: a class is absent when no frame the retrain trains on
+        # (the annotations and any rehearsal or pseudo-labelled frames) shows it.
         missing = (absent_classes(data_yaml, len(self.class_names))
                    if cfg.retrain_ignore_absent_classes or cfg.retrain_restore_absent_classes
                    else [])
@@ -236,6 +245,51 @@ class Detector:
         if self.progress is not None:
             self.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
         return data
+
+    def _with_pseudo_labels(self, data_yaml: Path, annotations: Path,
+                            unlabelled: Sequence[np.ndarray], tag: str, initial) -> Path:
+        """``data_yaml``'s frames with some of ``unlabelled`` labelled by the initial
+        detector (``initial``, read weights): up to ``retrain_pseudo_labels`` per annotated
+        frame, among those where it sees a class ``annotations`` miss, a sample seeded by the
+        detector's seed and the number of annotated frames."""
+        from eal.detector.dataset import dataset_images
+        from eal.detector.pseudo_labels import (
+            confident_boxes,
+            pseudo_label_frames,
+            write_pseudo_label_dataset,
+        )
+        from eal.detector.rehearsal import rehearsal_count
+
+        cfg = self.config
+        annotated = len(dataset_images(annotations))
+        count = rehearsal_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
+        missed = absent_classes(annotations, len(self.class_names))
+        predictions = self._predict_with(initial, unlabelled) if count and missed else []
+        chosen = pseudo_label_frames(predictions, missed, count, cfg.retrain_pseudo_label_conf,
+                                     seed=[cfg.seed, annotated, 0x95E0D0])
+        data = write_pseudo_label_dataset(
+            self.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
+            [confident_boxes(predictions[k], cfg.retrain_pseudo_label_conf) for k in chosen],
+            self.class_names)
+        if self.progress is not None:
+            self.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
+                          f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "
+                          f"no annotation shows)")
+        return data
+
+    def _predict_with(self, weights, frames: Sequence[np.ndarray]) -> list[Detections]:
+        """:meth:`predict` of ``frames`` by the network of ``weights`` (read weights, e.g.
+        the initial ones) at ``retrain_pseudo_label_conf``; the current model is left as it
+        is."""
+        net = inference_network(load_network(weights, self.class_names)
+                                .to(torch_device(self.config.device)).eval())
+
+        def forward(x):
+            raw = net(x)
+            return raw[0] if isinstance(raw, list | tuple) else raw
+
+        return self.predict(frames, conf=self.config.retrain_pseudo_label_conf,
+                            forward=forward)
 
     def train_from(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
                    warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,

@@ -11,27 +11,14 @@ files (ultralytics finds each label by the ``images`` -> ``labels`` folder conve
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from eal.errors import InputError
+from eal.detector.dataset import dataset_images, write_image_listing
 
-__all__ = ["IMAGE_SUFFIXES", "dataset_images", "rehearsal_count", "write_rehearsal_dataset"]
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-
-def dataset_images(data_yaml: Path) -> list[Path]:
-    """The image files of a YOLO dataset eal wrote (``images/`` beside its ``data.yaml``), in
-    name order."""
-    folder = Path(data_yaml).parent / "images"
-    if not folder.is_dir():
-        raise InputError(f"rehearsal: {str(data_yaml)!r} has no images folder beside it")
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
-                  and not p.is_symlink())
+__all__ = ["rehearsal_count", "write_rehearsal_dataset"]
 
 
 def rehearsal_count(ratio: float, annotated: int, available: int) -> int:
@@ -57,12 +44,4 @@ def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, rat
     k = rehearsal_count(ratio, len(annotated), len(pool))
     rng = np.random.default_rng([int(seed), len(annotated), 0x4E4EA5])
     chosen = [pool[i] for i in sorted(rng.choice(len(pool), size=k, replace=False))] if k else []
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    listing = out / "train.txt"
-    listing.write_text("".join(f"{p.resolve()}\n" for p in [*annotated, *chosen]))
-    entries = "".join(f"  {k}: {json.dumps(n)}\n" for k, n in enumerate(class_names))
-    data = out / "data.yaml"
-    data.write_text(f"path: {json.dumps(str(out.resolve()))}\ntrain: train.txt\n"
-                    f"val: train.txt\nnames:\n{entries}")
-    return data, k
+    return write_image_listing(out, [*annotated, *chosen], class_names), k

@@ -15,6 +15,7 @@ from eal.detector import Detector, resolve_device, torch_device, write_yolo_data
 from eal.envs.protocol import GroundTruth
 from eal.evaluation import annotated_split, class_entropy, f1_score
 from eal.files import write_csv, write_json
+from eal.frames import FrameSubset
 from eal.loop.buffer import CollectionBuffer
 from eal.loop.checkpoints import (
     OracleAnswers,
@@ -182,7 +183,8 @@ class ActiveLearningRounds:
         t = time.perf_counter()
         data = self._write_annotations()
         self.progress(f"round {r}: retraining on {len(self.annotated)} annotated frames")
-        self.detector.retrain(data, f"round{r:02d}")
+        self.detector.retrain(data, f"round{r:02d}", unlabelled=FrameSubset(
+            self.buffer.frames, self.shared.unannotated()))
         times["retrain"] = time.perf_counter() - t
 
         t = time.perf_counter()

@@ -1,0 +1,146 @@
+"""Pseudo-labels of the initial detector on unannotated frames (retrain_pseudo_labels): the
+frames chosen, the dataset written, and a real retrain that trains on them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import eal
+from eal.detections import Detections
+from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+from eal.detector.dataset import absent_classes, dataset_class_counts, dataset_images
+from eal.detector.pseudo_labels import (
+    confident_boxes,
+    pseudo_label_frames,
+    write_pseudo_label_dataset,
+)
+from eal.detector.weights import read_weights
+from eal.envs.protocol import GroundTruth
+
+pytest.importorskip("torch")
+
+
+def _prediction(classes, scores):
+    n = len(classes)
+    return Detections(np.tile(np.array([[2, 2, 20, 20]], np.float32), (n, 1)).reshape(-1, 4),
+                      np.asarray(classes, np.int64), np.asarray(scores, np.float32),
+                      np.full((n, 3), 1 / 3, np.float32))
+
+
+def test_confident_boxes_keep_the_boxes_at_the_threshold_or_above():
+    kept = confident_boxes(_prediction([0, 1, 2], [0.49, 0.5, 0.9]), 0.5)
+    assert kept.classes.tolist() == [1, 2] and kept.boxes.shape == (2, 4)
+    assert len(confident_boxes(Detections.empty(), 0.5)) == 0
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.integers(0, 3), st.floats(0.0, 1.0)), max_size=4),
+                max_size=12),
+       st.lists(st.integers(0, 3), unique=True, max_size=4), st.integers(0, 15),
+       st.integers(0, 2**31))
+def test_the_frames_chosen_show_a_missed_class_and_are_a_seeded_sample(frames, missed, count,
+                                                                       seed):
+    predictions = [_prediction([c for c, _ in f], [s for _, s in f]) for f in frames]
+    # The plain reference: a frame is eligible when some box of a missed class has
+    # confidence >= 0.5.
+    eligible = [k for k, f in enumerate(frames) if any(c in missed and s >= 0.5 for c, s in f)]
+    chosen = pseudo_label_frames(predictions, missed, count, 0.5, seed)
+    assert chosen == sorted(chosen) and set(chosen) <= set(eligible)
+    assert len(chosen) == min(count, len(eligible))
+    assert pseudo_label_frames(predictions, missed, count, 0.5, seed) == chosen
+
+
+def test_bad_counts_and_thresholds_are_refused():
+    with pytest.raises(eal.InputError, match="count"):
+        pseudo_label_frames([], [0], -1, 0.5, 0)
+    with pytest.raises(eal.InputError, match="confidence"):
+        pseudo_label_frames([], [0], 1, 1.0, 0)
+    for bad in ({"retrain_pseudo_labels": -0.5}, {"retrain_pseudo_label_conf": 0.0}):
+        with pytest.raises(eal.InputError, match="retrain_pseudo_label"):
+            DetectorConfig(**bad)
+
+
+def _dataset(root: Path, n: int, cls: int = 0) -> Path:
+    frames = [np.full((32, 32, 3), 10 * k % 255, np.uint8) for k in range(n)]
+    truths = [GroundTruth(np.array([[2, 2, 20, 20]], np.float32), np.array([cls]))] * n
+    return write_yolo_dataset(root, frames, truths, ["a", "b"],
+                              names=[f"{root.name}{k:03d}" for k in range(n)])
+
+
+def test_the_pseudo_labelled_dataset_adds_its_frames_to_the_training_set(tmp_path):
+    ann = _dataset(tmp_path / "ann", 3, cls=0)
+    frames = [np.full((32, 32, 3), 7, np.uint8)] * 2
+    labels = [GroundTruth(np.array([[1, 1, 9, 9]], np.float32), np.array([1]))] * 2
+    data = write_pseudo_label_dataset(tmp_path / "pl", ann, frames, labels, ["a", "b"])
+    assert len(dataset_images(data)) == 5
+    assert dataset_class_counts(data, 2).tolist() == [3, 2] and absent_classes(data, 2) == []
+    empty = write_pseudo_label_dataset(tmp_path / "none", ann, [], [], ["a", "b"])
+    assert dataset_images(empty) == dataset_images(ann)
+
+
+def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monkeypatch):
+    """A real ultralytics retrain with retrain_pseudo_labels: the frames where the initial
+    detector sees the class the annotations miss reach the training set with its boxes, a
+    seeded sample of the size asked; off, nothing is added. The initial detector's
+    predictions are stood in for (a detector trained for 0 epochs predicts nothing), and
+    :meth:`Detector._predict_with` is checked on its own against a detector that loads the
+    initial weights."""
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    unlabelled = [np.full((32, 32, 3), 5 * k, np.uint8) for k in range(6)]
+    # Frames 1, 3 and 4 show "b" (missed by the annotations) at 0.8; frame 5 at 0.3 only.
+    stand_in = [_prediction([0], [0.9]), _prediction([1], [0.8]), Detections.empty(),
+                _prediction([1, 0], [0.8, 0.7]), _prediction([1], [0.95]),
+                _prediction([1], [0.3])]
+    said = []
+    config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                            retrain_pseudo_labels=0.5, retrain_pseudo_label_conf=0.5)
+    det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
+    det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    real_predict_with = det._predict_with
+    monkeypatch.setattr(det, "_predict_with", lambda weights, frames: stand_in)
+    det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1", unlabelled=unlabelled)
+    listing = tmp_path / "work" / "pseudo-labels" / "r1" / "data.yaml"
+    assert len(dataset_images(listing)) == 4 + 2  # 0.5 per annotated frame, of 3 eligible
+    counts = dataset_class_counts(listing, 2)
+    assert counts[1] == 2 and counts[0] in (4, 5)  # frame 3 brings its "a" box along
+    assert any("pseudo-labels of the initial detector on 2 of 6" in line for line in said)
+    again = tmp_path / "again"
+    det2 = Detector(config, ["a", "b"], again, progress=None)
+    det2.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    monkeypatch.setattr(det2, "_predict_with", lambda weights, frames: stand_in)
+    det2.retrain(_dataset(tmp_path / "ann2", 4, cls=0), "r1", unlabelled=unlabelled)
+    def written(work):  # the pseudo-labelled frames' pixels, as written
+        folder = work / "pseudo-labels" / "r1" / "frames" / "images"
+        return [p.read_bytes() for p in sorted(folder.iterdir())]
+
+    # The same sample: the same seed and number of annotated frames.
+    assert written(again) == written(tmp_path / "work") and len(written(again)) == 2
+
+    # The initial detector's predictions, after a retrain changed the current model: those
+    # of a detector that loads the initial weights, not the current model's (at a threshold
+    # low enough for a barely trained network to give boxes).
+    from dataclasses import replace
+
+    det.config = replace(det.config, retrain_pseudo_label_conf=1e-6)
+    fresh = Detector(config, ["a", "b"], tmp_path / "fresh")
+    fresh.load(det.initial_weights)
+    got = real_predict_with(read_weights(det.initial_weights), unlabelled)
+    want, current = fresh.predict(unlabelled, conf=1e-6), det.predict(unlabelled, conf=1e-6)
+    assert sum(len(g) for g in got) > 0
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g.boxes, w.boxes)
+        np.testing.assert_array_equal(g.scores, w.scores)
+    assert any(len(g) != len(c) or not np.array_equal(g.scores, c.scores)
+               for g, c in zip(got, current, strict=True))
+
+    off = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4),
+                   ["a", "b"], tmp_path / "off")
+    off.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    monkeypatch.setattr(off, "_predict_with", lambda weights, frames: pytest.fail("asked"))
+    off.retrain(_dataset(tmp_path / "ann3", 4, cls=0), "r1", unlabelled=unlabelled)
+    assert not (tmp_path / "off" / "pseudo-labels").exists()
