@@ -43,11 +43,19 @@ def _results(out: Path):
         selections, trajectory
 
 
+# The same with pseudo-labels: each retrain then also depends on the buffer's unannotated
+# frames and the initial detector's predictions on them, which a resume must rebuild alike
+# (a threshold low enough for the tiny detector to give boxes).
+PSEUDO = {**TINY, "detector": {**TINY["detector"], "retrain_pseudo_labels": 1.0,
+                               "retrain_pseudo_label_conf": 1e-6}}
+
+
 @pytest.mark.slow
-def test_killed_runs_resume_to_the_same_results(tmp_path):
+@pytest.mark.parametrize("settings", [TINY, PSEUDO], ids=["paper", "pseudo-labels"])
+def test_killed_runs_resume_to_the_same_results(tmp_path, settings):
     env = {**os.environ, "EAL_CACHE": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
     config = tmp_path / "tiny.json"
-    config.write_text(json.dumps(TINY))
+    config.write_text(json.dumps(settings))
     straight = tmp_path / "straight"
     assert _eal(["run", "--config", str(config), "--out", str(straight)], env) == "finished"
 
@@ -64,3 +72,6 @@ def test_killed_runs_resume_to_the_same_results(tmp_path):
     for name, mtime in answers.items():
         assert (broken / "oracle" / name).stat().st_mtime_ns == mtime, "asked the oracle again"
     assert _results(broken) == _results(straight)
+    if settings is PSEUDO:  # the option was at work: some retrain trained on pseudo-labels
+        written = list(straight.rglob("pseudo-labels/*/frames/images/*.png"))
+        assert written, "no frame was pseudo-labelled"
