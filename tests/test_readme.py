@@ -66,4 +66,4 @@ def test_getting_started_config_example_loads(tmp_path):
     (tmp_path / "run.toml").write_text(re.search(r"```toml\n(.*?)```", text, re.S).group(1))
     config = load_config("quick", tmp_path / "run.toml")
     assert (config.rounds, config.agent, config.env, config.detector.retrain_interpolation) == \
-        (3, "adaptive", "house", 0.35)
+        (3, "adaptive", "house", 0.25)

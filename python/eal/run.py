@@ -123,7 +123,7 @@ def run_experiment(config: RunConfig | str = "quick", out: str | Path | None = N
         config: a :class:`eal.config.RunConfig`, or a preset's name.
         out: the run folder (default ``runs/<preset or "run">-<score>-<where>-s<seed>``).
         settings: settings applied on top, as a config file's table (``{"rounds": 5,
-            "detector": {"retrain_interpolation": 0.35}}``).
+            "detector": {"retrain_interpolation": 0.25}}``).
         resume, overwrite, progress: as :func:`run`.
 
     Returns:
