@@ -88,8 +88,8 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     detector sees the class the annotations miss reach the training set with its boxes, a
     seeded sample of the size asked; off, nothing is added. The initial detector's
     predictions are stood in for (a detector trained for 0 epochs predicts nothing), and
-    :meth:`Detector._predict_with` is checked on its own against a detector that loads the
-    initial weights."""
+    :func:`eal.detector.pseudo_labels.predict_with` is checked on its own against a
+    detector that loads the initial weights."""
     monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
     unlabelled = [np.full((32, 32, 3), 5 * k, np.uint8) for k in range(6)]
     # Frames 1, 3 and 4 show "b" (missed by the annotations) at 0.8; frame 5 at 0.3 only.
@@ -101,8 +101,10 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
                             retrain_pseudo_labels=0.5, retrain_pseudo_label_conf=0.5)
     det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
     det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-    real_predict_with = det._predict_with
-    monkeypatch.setattr(det, "_predict_with", lambda weights, frames: stand_in)
+    import eal.detector.pseudo_labels as pseudo_labels
+
+    real_predict_with = pseudo_labels.predict_with
+    monkeypatch.setattr(pseudo_labels, "predict_with", lambda det, weights, frames, conf: stand_in)
     det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1", unlabelled=unlabelled)
     listing = tmp_path / "work" / "pseudo-labels" / "r1" / "data.yaml"
     assert len(dataset_images(listing)) == 4 + 2  # 0.5 per annotated frame, of 3 eligible
@@ -112,7 +114,6 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     again = tmp_path / "again"
     det2 = Detector(config, ["a", "b"], again, progress=None)
     det2.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-    monkeypatch.setattr(det2, "_predict_with", lambda weights, frames: stand_in)
     det2.retrain(_dataset(tmp_path / "ann2", 4, cls=0), "r1", unlabelled=unlabelled)
     def written(work):  # the pseudo-labelled frames' pixels, as written
         folder = work / "pseudo-labels" / "r1" / "frames" / "images"
@@ -124,12 +125,9 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     # The initial detector's predictions, after a retrain changed the current model: those
     # of a detector that loads the initial weights, not the current model's (at a threshold
     # low enough for a barely trained network to give boxes).
-    from dataclasses import replace
-
-    det.config = replace(det.config, retrain_pseudo_label_conf=1e-6)
     fresh = Detector(config, ["a", "b"], tmp_path / "fresh")
     fresh.load(det.initial_weights)
-    got = real_predict_with(read_weights(det.initial_weights), unlabelled)
+    got = real_predict_with(det, read_weights(det.initial_weights), unlabelled, 1e-6)
     want, current = fresh.predict(unlabelled, conf=1e-6), det.predict(unlabelled, conf=1e-6)
     assert sum(len(g) for g in got) > 0
     for g, w in zip(got, want, strict=True):
@@ -141,6 +139,7 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     off = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4),
                    ["a", "b"], tmp_path / "off")
     off.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-    monkeypatch.setattr(off, "_predict_with", lambda weights, frames: pytest.fail("asked"))
+    monkeypatch.setattr(pseudo_labels, "predict_with",
+                        lambda *args: pytest.fail("the initial detector was asked"))
     off.retrain(_dataset(tmp_path / "ann3", 4, cls=0), "r1", unlabelled=unlabelled)
     assert not (tmp_path / "off" / "pseudo-labels").exists()

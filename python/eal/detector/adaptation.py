@@ -21,10 +21,11 @@ layers shared by all classes keep what the frames taught.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 
 from eal.errors import InputError
 
-__all__ = ["check_alpha", "class_rows", "interpolate", "restore_classes"]
+__all__ = ["adapt", "check_alpha", "class_rows", "interpolate", "restore_classes"]
 
 
 def check_alpha(alpha: float) -> float:
@@ -128,3 +129,24 @@ def restore_classes(initial: Mapping, adapted: Mapping, rows: list[str],
         for c in classes:
             out[name][c] = initial[name][c].to(out[name].device, out[name].dtype)
     return out
+
+
+def adapt(initial, retrained: Path, alpha: float, rows: list[str], restore: list[int],
+          class_names: list[str]) -> Path:
+    """The adapted weights of a retrain: ``retrained`` (a weights file) interpolated with
+    ``initial`` (read weights) at ``alpha`` (:func:`interpolate`), the rows ``restore`` of the
+    tensors ``rows`` then set back to the initial ones (:func:`restore_classes`), written as
+    ``adapted.safetensors`` beside ``retrained``. Returns that file, or ``retrained`` itself
+    when there is nothing to change (alpha 1, no class to restore)."""
+    from eal.detector.weights import SUFFIX, read_weights, write_weights
+
+    alpha = check_alpha(alpha)
+    if alpha == 1.0 and not restore:
+        return Path(retrained)
+    trained = read_weights(retrained)
+    state = interpolate(initial.state, trained.state, alpha)
+    if restore:
+        state = restore_classes(initial.state, state, rows, restore)
+    return write_weights(Path(retrained).with_name(f"adapted{SUFFIX}"), state,
+                         trained.architecture, class_names)
+

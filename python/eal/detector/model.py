@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
-from eal.detector.adaptation import check_alpha, class_rows, interpolate, restore_classes
+from eal.detector.adaptation import adapt, class_rows
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
 from eal.detector.dataset import absent_classes
+from eal.detector.pseudo_labels import with_pseudo_labels
 from eal.detector.training import train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
@@ -196,35 +197,25 @@ class Detector:
         if cfg.retrain_rehearsal > 0:
             data_yaml = self._with_rehearsal(annotations, tag)
         if cfg.retrain_pseudo_labels > 0:
-            data_yaml = self._with_pseudo_labels(Path(data_yaml), annotations, unlabelled, tag,
-                                                 initial)
+            data_yaml = with_pseudo_labels(self, Path(data_yaml), annotations, unlabelled, tag,
+                                           initial)
         # One rule for both options: a class is absent when no frame the retrain trains on
         # (the annotations and any rehearsal or pseudo-labelled frames) shows it.
         missing = (absent_classes(data_yaml, len(self.class_names))
                    if cfg.retrain_ignore_absent_classes or cfg.retrain_restore_absent_classes
                    else [])
+        ignored = missing if cfg.retrain_ignore_absent_classes else None
         retrained = self.train_from(initial, data_yaml, cfg.retrain_epochs, cfg.retrain_lr, tag,
                                      warmup_epochs=cfg.retrain_warmup_epochs,
                                      nominal_batch=cfg.retrain_nominal_batch,
-                                     freeze=cfg.retrain_freeze,
-                                     ignored_classes=(missing
-                                                      if cfg.retrain_ignore_absent_classes
-                                                      else None))
+                                     freeze=cfg.retrain_freeze, ignored_classes=ignored)
         self.retrained_weights = retrained
-        alpha = check_alpha(cfg.retrain_interpolation)
         absent = missing if cfg.retrain_restore_absent_classes else []
-        adapted = retrained
-        if alpha < 1.0 or absent:
-            trained = read_weights(retrained)
-            state = interpolate(initial.state, trained.state, alpha)
-            if absent:
-                state = restore_classes(initial.state, state, class_rows(self._net), absent)
-                if self.progress is not None:
-                    self.progress(f"  {tag}: initial head rows kept for {len(absent)} of "
-                                  f"{len(self.class_names)} classes (no training frame "
-                                  f"shows them)")
-            adapted = write_weights(retrained.with_name(f"adapted{SUFFIX}"), state,
-                                    trained.architecture, self.class_names)
+        if absent and self.progress is not None:
+            self.progress(f"  {tag}: initial head rows kept for {len(absent)} of "
+                          f"{len(self.class_names)} classes (no training frame shows them)")
+        adapted = adapt(initial, retrained, cfg.retrain_interpolation,
+                        class_rows(self._net) if absent else [], absent, self.class_names)
         self.load(adapted)
         return adapted
 
@@ -245,51 +236,6 @@ class Detector:
         if self.progress is not None:
             self.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
         return data
-
-    def _with_pseudo_labels(self, data_yaml: Path, annotations: Path,
-                            unlabelled: Sequence[np.ndarray], tag: str, initial) -> Path:
-        """``data_yaml``'s frames with some of ``unlabelled`` labelled by the initial
-        detector (``initial``, read weights): up to ``retrain_pseudo_labels`` per annotated
-        frame, among those where it sees a class ``annotations`` miss, a sample seeded by the
-        detector's seed and the number of annotated frames."""
-        from eal.detector.dataset import dataset_images
-        from eal.detector.pseudo_labels import (
-            confident_boxes,
-            pseudo_label_frames,
-            write_pseudo_label_dataset,
-        )
-        from eal.detector.rehearsal import rehearsal_count
-
-        cfg = self.config
-        annotated = len(dataset_images(annotations))
-        count = rehearsal_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
-        missed = absent_classes(annotations, len(self.class_names))
-        predictions = self._predict_with(initial, unlabelled) if count and missed else []
-        chosen = pseudo_label_frames(predictions, missed, count, cfg.retrain_pseudo_label_conf,
-                                     seed=[cfg.seed, annotated, 0x95E0D0])
-        data = write_pseudo_label_dataset(
-            self.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
-            [confident_boxes(predictions[k], cfg.retrain_pseudo_label_conf) for k in chosen],
-            self.class_names)
-        if self.progress is not None:
-            self.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
-                          f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "
-                          f"no annotation shows)")
-        return data
-
-    def _predict_with(self, weights, frames: Sequence[np.ndarray]) -> list[Detections]:
-        """:meth:`predict` of ``frames`` by the network of ``weights`` (read weights, e.g.
-        the initial ones) at ``retrain_pseudo_label_conf``; the current model is left as it
-        is."""
-        net = inference_network(load_network(weights, self.class_names)
-                                .to(torch_device(self.config.device)).eval())
-
-        def forward(x):
-            raw = net(x)
-            return raw[0] if isinstance(raw, list | tuple) else raw
-
-        return self.predict(frames, conf=self.config.retrain_pseudo_label_conf,
-                            forward=forward)
 
     def train_from(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
                    warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,

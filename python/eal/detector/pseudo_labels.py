@@ -19,11 +19,22 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
-from eal.detector.dataset import dataset_images, write_image_listing, write_yolo_dataset
+from eal.detector.dataset import (
+    absent_classes,
+    dataset_images,
+    write_image_listing,
+    write_yolo_dataset,
+)
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
-__all__ = ["confident_boxes", "pseudo_label_frames", "write_pseudo_label_dataset"]
+__all__ = [
+    "confident_boxes",
+    "predict_with",
+    "pseudo_label_frames",
+    "with_pseudo_labels",
+    "write_pseudo_label_dataset",
+]
 
 
 def confident_boxes(prediction: Detections, conf: float) -> GroundTruth:
@@ -77,3 +88,58 @@ def write_pseudo_label_dataset(out: Path, training: Path, frames: Sequence[np.nd
                                  names=[f"pseudo{k:05d}" for k in range(len(frames))])
     images = [*dataset_images(training), *dataset_images(written)]
     return write_image_listing(out, images, class_names)
+
+
+def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
+                       unlabelled: Sequence[np.ndarray], tag: str, initial) -> Path:
+    """The retrain's training set ``data_yaml`` with some of ``unlabelled`` labelled by the
+    initial detector: up to ``retrain_pseudo_labels`` per annotated frame of
+    ``annotations``, among the frames where it sees a class those miss
+    (:func:`pseudo_label_frames`, seeded by the detector's seed and the number of annotated
+    frames), written under the detector's work folder.
+
+    Args:
+        detector: the :class:`eal.detector.Detector` being retrained (its configuration,
+            classes, work folder and progress).
+        initial: its initial weights, read (:func:`eal.detector.weights.read_weights`).
+
+    Returns:
+        The new ``data.yaml``.
+    """
+    from eal.detector.rehearsal import rehearsal_count
+
+    cfg = detector.config
+    conf = cfg.retrain_pseudo_label_conf
+    annotated = len(dataset_images(annotations))
+    count = rehearsal_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
+    missed = absent_classes(annotations, len(detector.class_names))
+    predictions = predict_with(detector, initial, unlabelled, conf) if count and missed else []
+    chosen = pseudo_label_frames(predictions, missed, count, conf,
+                                 seed=[cfg.seed, annotated, 0x95E0D0])
+    data = write_pseudo_label_dataset(
+        detector.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
+        [confident_boxes(predictions[k], conf) for k in chosen], detector.class_names)
+    if detector.progress is not None:
+        detector.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
+                          f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "
+                          f"no annotation shows)")
+    return data
+
+
+def predict_with(detector, weights, frames: Sequence[np.ndarray],
+                 conf: float) -> list[Detections]:
+    """``detector.predict`` of ``frames`` at ``conf`` by the network of ``weights`` (read
+    weights, e.g. the initial ones) instead of its current model, which is left as it is."""
+    from eal.detector.config import torch_device
+    from eal.detector.ultralytics_glue import inference_network
+    from eal.detector.weights import load_network
+
+    net = inference_network(load_network(weights, detector.class_names)
+                            .to(torch_device(detector.config.device)).eval())
+
+    def forward(x):
+        raw = net(x)
+        return raw[0] if isinstance(raw, list | tuple) else raw
+
+    return detector.predict(frames, conf=conf, forward=forward)
+
