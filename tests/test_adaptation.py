@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import eal
-from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+from eal.detector import Detector, DetectorConfig
 from eal.detector.dataset import dataset_images
 from eal.detector.rehearsal import rehearsal_count, write_rehearsal_dataset
-from eal.envs.protocol import GroundTruth
+from tiny_datasets import one_box_dataset
 
 torch = pytest.importorskip("torch")
 from eal.detector.adaptation import class_rows, interpolate, restore_classes  # noqa: E402
@@ -95,7 +95,7 @@ def test_class_rows_are_the_heads_class_logits_and_bad_inputs_are_refused():
 def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
     from eal.detector.dataset import dataset_class_counts
 
-    data = _dataset(tmp_path / "d", 3, cls=1)
+    data = one_box_dataset(tmp_path / "d", 3, cls=1)
     assert dataset_class_counts(data, 2).tolist() == [0, 3]
     (tmp_path / "d" / "labels" / "bad.txt").write_text("7 0.5 0.5 0.1 0.1\n")
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
@@ -116,8 +116,8 @@ def test_a_retrain_restores_the_head_rows_of_the_classes_no_annotation_shows(tmp
                             retrain_interpolation=0.5, retrain_restore_absent_classes=True)
     said = []
     det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
-    det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-    det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1")  # class "b" is missed
+    det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+    det.retrain(one_box_dataset(tmp_path / "ann", 4, cls=0), "r1")  # class "b" is missed
     initial = read_weights(det.initial_weights).state
     trained = read_weights(det.retrained_weights).state
     adapted = read_weights(det.weights).state
@@ -130,19 +130,12 @@ def test_a_retrain_restores_the_head_rows_of_the_classes_no_annotation_shows(tmp
     assert any("initial head rows kept for 1 of 2 classes" in line for line in said)
 
 
-def _dataset(root: Path, n: int, cls: int = 0) -> Path:
-    frames = [np.full((32, 32, 3), 10 * k % 255, np.uint8) for k in range(n)]
-    truths = [GroundTruth(np.array([[2, 2, 20, 20]], np.float32), np.array([cls]))] * n
-    return write_yolo_dataset(root, frames, truths, ["a", "b"],
-                              names=[f"{root.name}{k:03d}" for k in range(n)])
-
-
 def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
     import yaml
 
-    pre = _dataset(tmp_path / "pre", 50, cls=1)
-    ann4 = _dataset(tmp_path / "ann4", 4)
-    ann8 = _dataset(tmp_path / "ann8", 8)
+    pre = one_box_dataset(tmp_path / "pre", 50, cls=1)
+    ann4 = one_box_dataset(tmp_path / "ann4", 4)
+    ann8 = one_box_dataset(tmp_path / "ann8", 8)
     data, k = write_rehearsal_dataset(tmp_path / "r1", ann4, pre, 1.5, 0, ["a", "b"])
     listed = (data.parent / "train.txt").read_text().split()
     assert k == 6 and len(listed) == 10
@@ -181,10 +174,10 @@ def test_a_retrain_with_rehearsal_and_interpolation(tmp_path, monkeypatch):
 
     def pretraining_set(root):
         made.append(root)
-        return _dataset(Path(root), 12, cls=1)
+        return one_box_dataset(Path(root), 12, cls=1)
 
     det.pretrain(pretraining_set)
-    ann = _dataset(tmp_path / "ann", 4)
+    ann = one_box_dataset(tmp_path / "ann", 4)
     det.retrain(ann, "r1")
     det.retrain(ann, "r2")
     assert len(made) == 1  # the pretraining set is written once
@@ -226,8 +219,8 @@ def test_classes_the_training_set_misses_get_no_classification_gradient(tmp_path
                                 retrain_restore_absent_classes=ignore,
                                 retrain_rehearsal=rehearsal)
         det = Detector(config, ["a", "b"], tmp_path / f"work{k}", progress=said.append)
-        det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-        det.retrain(_dataset(tmp_path / f"ann{k}", 4, cls=0), "r1")  # "b" is not annotated
+        det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+        det.retrain(one_box_dataset(tmp_path / f"ann{k}", 4, cls=0), "r1")  # "b" is not annotated
     assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None and seen[2].tolist() == [1.0, 1.0]
     restored = [line for line in said if "initial head rows kept" in line]
     assert len(restored) == 1 and "for 1 of 2 classes" in restored[0]

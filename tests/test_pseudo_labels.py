@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import eal
 from eal.detections import Detections
-from eal.detector import Detector, DetectorConfig, write_yolo_dataset
+from eal.detector import Detector, DetectorConfig
 from eal.detector.dataset import absent_classes, dataset_class_counts, dataset_images
 from eal.detector.pseudo_labels import (
     confident_boxes,
@@ -21,6 +21,7 @@ from eal.detector.pseudo_labels import (
 )
 from eal.detector.weights import read_weights
 from eal.envs.protocol import GroundTruth
+from tiny_datasets import one_box_dataset
 
 pytest.importorskip("torch")
 
@@ -65,15 +66,8 @@ def test_bad_counts_and_thresholds_are_refused():
             DetectorConfig(**bad)
 
 
-def _dataset(root: Path, n: int, cls: int = 0) -> Path:
-    frames = [np.full((32, 32, 3), 10 * k % 255, np.uint8) for k in range(n)]
-    truths = [GroundTruth(np.array([[2, 2, 20, 20]], np.float32), np.array([cls]))] * n
-    return write_yolo_dataset(root, frames, truths, ["a", "b"],
-                              names=[f"{root.name}{k:03d}" for k in range(n)])
-
-
 def test_the_pseudo_labelled_dataset_adds_its_frames_to_the_training_set(tmp_path):
-    ann = _dataset(tmp_path / "ann", 3, cls=0)
+    ann = one_box_dataset(tmp_path / "ann", 3, cls=0)
     frames = [np.full((32, 32, 3), 7, np.uint8)] * 2
     labels = [GroundTruth(np.array([[1, 1, 9, 9]], np.float32), np.array([1]))] * 2
     data = write_pseudo_label_dataset(tmp_path / "pl", ann, frames, labels, ["a", "b"])
@@ -100,12 +94,12 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
                             retrain_pseudo_labels=0.5, retrain_pseudo_label_conf=0.5)
     det = Detector(config, ["a", "b"], tmp_path / "work", progress=said.append)
-    det.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
     import eal.detector.pseudo_labels as pseudo_labels
 
     real_predict_with = pseudo_labels.predict_with
     monkeypatch.setattr(pseudo_labels, "predict_with", lambda det, weights, frames, conf: stand_in)
-    det.retrain(_dataset(tmp_path / "ann", 4, cls=0), "r1", unlabelled=unlabelled)
+    det.retrain(one_box_dataset(tmp_path / "ann", 4, cls=0), "r1", unlabelled=unlabelled)
     listing = tmp_path / "work" / "pseudo-labels" / "r1" / "data.yaml"
     assert len(dataset_images(listing)) == 4 + 2  # 0.5 per annotated frame, of 3 eligible
     counts = dataset_class_counts(listing, 2)
@@ -113,8 +107,8 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     assert any("pseudo-labels of the initial detector on 2 of 6" in line for line in said)
     again = tmp_path / "again"
     det2 = Detector(config, ["a", "b"], again, progress=None)
-    det2.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
-    det2.retrain(_dataset(tmp_path / "ann2", 4, cls=0), "r1", unlabelled=unlabelled)
+    det2.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+    det2.retrain(one_box_dataset(tmp_path / "ann2", 4, cls=0), "r1", unlabelled=unlabelled)
     def written(work):  # the pseudo-labelled frames' pixels, as written
         folder = work / "pseudo-labels" / "r1" / "frames" / "images"
         return [p.read_bytes() for p in sorted(folder.iterdir())]
@@ -138,8 +132,8 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
 
     off = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4),
                    ["a", "b"], tmp_path / "off")
-    off.pretrain(lambda root: _dataset(Path(root), 4, cls=1))
+    off.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
     monkeypatch.setattr(pseudo_labels, "predict_with",
                         lambda *args: pytest.fail("the initial detector was asked"))
-    off.retrain(_dataset(tmp_path / "ann3", 4, cls=0), "r1", unlabelled=unlabelled)
+    off.retrain(one_box_dataset(tmp_path / "ann3", 4, cls=0), "r1", unlabelled=unlabelled)
     assert not (tmp_path / "off" / "pseudo-labels").exists()
