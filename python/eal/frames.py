@@ -220,4 +220,3 @@ class FrameSubset(Sequence[np.ndarray]):
         if isinstance(index, slice):
             return [self.store[i] for i in self.ids[index]]
         return self.store[self.ids[index]]
-

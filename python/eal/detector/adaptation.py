@@ -149,4 +149,3 @@ def adapt(initial, retrained: Path, alpha: float, rows: list[str], restore: list
         state = restore_classes(initial.state, state, rows, restore)
     return write_weights(Path(retrained).with_name(f"adapted{SUFFIX}"), state,
                          trained.architecture, class_names)
-

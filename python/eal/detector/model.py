@@ -192,13 +192,12 @@ class Detector:
         if self.initial_weights is None:
             raise EalError("detector: pretrain() (or load initial weights) before retrain()")
         initial = read_weights(self.initial_weights)
-        annotations = Path(data_yaml)
+        data_yaml = annotations = Path(data_yaml)
         cfg = self.config
         if cfg.retrain_rehearsal > 0:
             data_yaml = self._with_rehearsal(annotations, tag)
         if cfg.retrain_pseudo_labels > 0:
-            data_yaml = with_pseudo_labels(self, Path(data_yaml), annotations, unlabelled, tag,
-                                           initial)
+            data_yaml = with_pseudo_labels(self, data_yaml, annotations, unlabelled, tag, initial)
         # One rule for both options: a class is absent when no frame the retrain trains on
         # (the annotations and any rehearsal or pseudo-labelled frames) shows it.
         missing = (absent_classes(data_yaml, len(self.class_names))

@@ -142,4 +142,3 @@ def predict_with(detector, weights, frames: Sequence[np.ndarray],
         return raw[0] if isinstance(raw, list | tuple) else raw
 
     return detector.predict(frames, conf=conf, forward=forward)
-
