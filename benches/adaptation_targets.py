@@ -46,16 +46,24 @@ def main() -> None:
         ap_last = np.array([np.nan if v is None else v for v in r.rounds[-1]["ap50"]],
                            np.float64)
         shown = dataset_class_counts(r.path / "annotations" / "data.yaml", len(ap0))
-        _, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
-        loss = (float(np.mean(np.nan_to_num(ap_last[missed]) - np.nan_to_num(ap0[missed])))
-                if missed else None)
+        shown_classes, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
+        change = np.nan_to_num(ap_last) - np.nan_to_num(ap0)
+        loss = float(np.mean(change[missed])) if missed else None
+        evaluated = len(shown_classes) + len(missed)
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
                         "seed": r.seed, "missed_classes": len(missed),
                         "gain": r.metric(-1, "map50") - r.metric(0, "map50"),
-                        "missed_class_loss": loss})
+                        "missed_class_loss": loss,
+                        "shown_class_gain": (float(np.mean(change[shown_classes]))
+                                             if shown_classes else None),
+                        "gain_if_missed_kept": float(np.sum(change[shown_classes]) / evaluated)})
     missed_counts = [row["missed_classes"] for row in per_run]
     gains = [row["gain"] for row in per_run]
     losses = [row["missed_class_loss"] for row in per_run if row["missed_class_loss"] is not None]
+    def rank_correlation(values):
+        return (float(spearmanr(missed_counts, values, nan_policy="omit").statistic)
+                if len(set(missed_counts)) > 1 else None)
+
     rows = []
     for method, members in sorted(by_method.items()):
         def iqm(k, members=members):
@@ -67,9 +75,12 @@ def main() -> None:
     result = {"runs": len(runs), "methods": rows,
               "missed_class_loss": {"runs_with_missed": len(losses),
                                     "mean": float(np.mean(losses)) if losses else None},
-              "missed_classes_vs_gain_spearman": (
-                  float(spearmanr(missed_counts, gains).statistic)
-                  if len(set(missed_counts)) > 1 else None)}
+              "missed_classes_vs_gain_spearman": rank_correlation(gains),
+              "missed_classes_vs_gain_if_missed_kept_spearman": rank_correlation(
+                  [row["gain_if_missed_kept"] for row in per_run]),
+              "missed_classes_vs_shown_class_gain_spearman": rank_correlation(
+                  [np.nan if row["shown_class_gain"] is None else row["shown_class_gain"]
+                   for row in per_run])}
     oracle = [r for r in runs if r.method.startswith("oracle /")]
     random = [r for r in runs if r.method.startswith("random /")]
     if oracle and random:

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 import eal
 from eal.detector import Detector, DetectorConfig
-from eal.detector.dataset import dataset_images
-from eal.detector.rehearsal import rehearsal_count, write_rehearsal_dataset
+from eal.detector.dataset import dataset_images, extra_frame_count
+from eal.detector.rehearsal import write_rehearsal_dataset
 from tiny_datasets import one_box_dataset
 
 torch = pytest.importorskip("torch")
@@ -148,8 +148,8 @@ def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
     bigger, k8 = write_rehearsal_dataset(tmp_path / "r4", ann8, pre, 1.5, 0, ["a", "b"])
     assert k8 == 12 and len((bigger.parent / "train.txt").read_text().split()) == 20
     assert yaml.safe_load(data.read_text())["names"] == {0: "a", 1: "b"}
-    assert rehearsal_count(10.0, 8, 50) == 50  # never more than the set holds
-    assert rehearsal_count(0.0, 8, 50) == 0
+    assert extra_frame_count(10.0, 8, 50) == 50  # never more than the set holds
+    assert extra_frame_count(0.0, 8, 50) == 0
     # The classes a retrain's training set shows count the rehearsal frames too.
     from eal.detector.dataset import absent_classes, dataset_class_counts
 
@@ -348,3 +348,9 @@ def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monke
     assert result["missed_class_loss"] == {"runs_with_missed": 1,
                                            "mean": pytest.approx(-0.4)}
     assert result["missed_classes_vs_gain_spearman"] == pytest.approx(-1.0)
+    # The gain split by class: house 1000's shown classes gain 0.2 each; had class 2 kept
+    # its AP it would have gained (0.2 + 0.2) / 3, still below house 1001's whole gain.
+    assert rows[1000]["shown_class_gain"] == pytest.approx(0.2)
+    assert rows[1000]["gain_if_missed_kept"] == pytest.approx(0.4 / 3)
+    assert rows[1001]["gain_if_missed_kept"] == pytest.approx(rows[1001]["gain"])
+    assert result["missed_classes_vs_gain_if_missed_kept_spearman"] == pytest.approx(-1.0)

@@ -130,6 +130,14 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
     assert any(len(g) != len(c) or not np.array_equal(g.scores, c.scores)
                for g, c in zip(got, current, strict=True))
 
+    # No unannotated frame shows a missed class: the retrain trains on the annotations alone
+    # and no empty pseudo-label dataset is written.
+    monkeypatch.setattr(pseudo_labels, "predict_with",
+                        lambda det, weights, frames, conf: [Detections.empty()] * len(frames))
+    det.retrain(one_box_dataset(tmp_path / "ann4", 4, cls=0), "r2", unlabelled=unlabelled)
+    assert not (tmp_path / "work" / "pseudo-labels" / "r2").exists()
+    assert any("pseudo-labels of the initial detector on 0 of 6" in line for line in said)
+
     off = Detector(DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4),
                    ["a", "b"], tmp_path / "off")
     off.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))

@@ -18,6 +18,7 @@ __all__ = [
     "absent_classes",
     "dataset_class_counts",
     "dataset_images",
+    "extra_frame_count",
     "label_file",
     "write_image_listing",
     "write_yolo_dataset",
@@ -95,6 +96,13 @@ def dataset_images(data_yaml: Path) -> list[Path]:
                 if line.strip()]
     raise InputError(f"dataset: {str(data_yaml)!r} has neither an images folder nor a "
                      "train.txt beside it")
+
+
+def extra_frame_count(ratio: float, annotated: int, available: int) -> int:
+    """How many frames besides the annotations (rehearsal's pretraining frames, pseudo-labelled
+    views) a retrain on ``annotated`` frames mixes in: ``ratio`` per annotated frame, rounded,
+    at most ``available``."""
+    return int(min(available, round(float(ratio) * int(annotated))))
 
 
 def label_file(image: Path) -> Path:

@@ -22,6 +22,7 @@ from eal.detections import Detections
 from eal.detector.dataset import (
     absent_classes,
     dataset_images,
+    extra_frame_count,
     write_image_listing,
     write_yolo_dataset,
 )
@@ -106,19 +107,19 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
     Returns:
         The new ``data.yaml``.
     """
-    from eal.detector.rehearsal import rehearsal_count
-
     cfg = detector.config
     conf = cfg.retrain_pseudo_label_conf
     annotated = len(dataset_images(annotations))
-    count = rehearsal_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
+    count = extra_frame_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
     missed = absent_classes(annotations, len(detector.class_names))
     predictions = predict_with(detector, initial, unlabelled, conf) if count and missed else []
     chosen = pseudo_label_frames(predictions, missed, count, conf,
                                  seed=[cfg.seed, annotated, 0x95E0D0])
+    # No frame qualifies: the training set stays the one given (no empty dataset written).
     data = write_pseudo_label_dataset(
         detector.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
-        [confident_boxes(predictions[k], conf) for k in chosen], detector.class_names)
+        [confident_boxes(predictions[k], conf) for k in chosen],
+        detector.class_names) if chosen else data_yaml
     if detector.progress is not None:
         detector.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
                           f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "

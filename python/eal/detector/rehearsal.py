@@ -16,21 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from eal.detector.dataset import dataset_images, write_image_listing
+from eal.detector.dataset import dataset_images, extra_frame_count, write_image_listing
 
-__all__ = ["rehearsal_count", "write_rehearsal_dataset"]
-
-
-def rehearsal_count(ratio: float, annotated: int, available: int) -> int:
-    """How many pretraining frames a retrain on ``annotated`` frames mixes in: ``ratio`` per
-    annotated frame, rounded, at most ``available``."""
-    return int(min(available, round(float(ratio) * int(annotated))))
+__all__ = ["write_rehearsal_dataset"]
 
 
 def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, ratio: float,
                             seed: int, class_names: Sequence[str]) -> tuple[Path, int]:
     """A ``data.yaml`` in ``out`` training on every image of the ``annotations`` dataset and a
-    seeded sample of the ``pretraining`` one's (:func:`rehearsal_count`).
+    seeded sample of the ``pretraining`` one's (:func:`eal.detector.dataset.extra_frame_count`).
 
     Args:
         annotations, pretraining: ``data.yaml`` files of YOLO datasets eal wrote.
@@ -41,7 +35,7 @@ def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, rat
     """
     annotated = dataset_images(annotations)
     pool = dataset_images(pretraining)
-    k = rehearsal_count(ratio, len(annotated), len(pool))
+    k = extra_frame_count(ratio, len(annotated), len(pool))
     rng = np.random.default_rng([int(seed), len(annotated), 0x4E4EA5])
     chosen = [pool[i] for i in sorted(rng.choice(len(pool), size=k, replace=False))] if k else []
     return write_image_listing(out, [*annotated, *chosen], class_names), k

@@ -83,7 +83,7 @@ def make_report(root: Path | Sequence[Path], out: Path | None = None, *,
     n_rounds = min(len(r.rounds) for r in runs)
     # Runs of each house a method's bootstrap resamples (houses cut to the fewest): with one,
     # its intervals have no width.
-    runs_a_house = {key: strata(members, lambda r: 0.0).shape[1]
+    runs_a_house = {key: min(Counter(r.house for r in members).values())
                     for key, members in groups.items()}
     left_out = {key: runs_left_out(members) for key, members in sorted(groups.items())}
 
