@@ -50,6 +50,8 @@ OPTIONS = {
     "ignore-absent": {"retrain_ignore_absent_classes": True},
     # The head's rows of the classes the annotations miss get back their initial values.
     "restore-absent": {"retrain_restore_absent_classes": True},
+    # Their targets are the initial detector's probabilities on each batch instead of 0.
+    "distill-absent": {"retrain_distill_absent_classes": True},
     # The initial detector's pseudo-labels on unannotated views (one per annotated frame, at
     # most; boxes at 0.5 or more), among those where it sees a class the annotations miss.
     "pseudo1": {"retrain_pseudo_labels": 1.0},

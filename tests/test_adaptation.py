@@ -127,7 +127,8 @@ def test_a_retrain_restores_the_head_rows_of_the_classes_no_annotation_shows(tmp
         torch.testing.assert_close(adapted[name][1], initial[name][1], rtol=0, atol=0)
         torch.testing.assert_close(adapted[name][0], mixed[name][0], rtol=0, atol=0)
     assert any(not torch.equal(trained[name][1], initial[name][1]) for name in rows)
-    assert any("initial head rows kept for 1 of 2 classes" in line for line in said)
+    assert any("1 of 2 classes no training frame shows: initial head rows kept" in line
+               for line in said)
 
 
 def test_rehearsal_samples_the_pretraining_set_by_seed_and_size(tmp_path):
@@ -221,9 +222,11 @@ def test_classes_the_training_set_misses_get_no_classification_gradient(tmp_path
         det = Detector(config, ["a", "b"], tmp_path / f"work{k}", progress=said.append)
         det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
         det.retrain(one_box_dataset(tmp_path / f"ann{k}", 4, cls=0), "r1")  # "b" is not annotated
-    assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None and seen[2].tolist() == [1.0, 1.0]
-    restored = [line for line in said if "initial head rows kept" in line]
-    assert len(restored) == 1 and "for 1 of 2 classes" in restored[0]
+    # Nothing absent (the rehearsal shows "b"): ultralytics' own loss.
+    assert seen[0].tolist() == [1.0, 0.0] and seen[1] is None and seen[2] is None
+    restored = [line for line in said if "no training frame shows" in line]
+    assert restored == ["  r1: 1 of 2 classes no training frame shows: left out of the loss, "
+                        "initial head rows kept"]
 
     def cls_grads(class_weights):
         torch.manual_seed(0)

@@ -134,7 +134,7 @@ def test_retrain_always_starts_from_the_initial_weights(detector, tmp_path, monk
     calls = []
 
     def fake_train(init, data, epochs, lr, tag, warmup_epochs=3.0, nominal_batch=64, freeze=0,
-                   ignored_classes=None):
+                   absent=None):
         calls.append((Path(init.path), lr, epochs))
         return detector.initial_weights
 

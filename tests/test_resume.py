@@ -21,11 +21,14 @@ TINY = {"rounds": 3, "steps": 8, "annotations": 2, "eval_frames": 3, "forest_tre
                      "pretrain_epochs": 1, "retrain_epochs": 1, "batch": 4}}
 
 
-def _eal(args, env, kill_after=None):
-    """Runs the CLI; with ``kill_after``, SIGKILLs it once that line has been printed."""
+def _eal(args, env, kill_after=None, said=None):
+    """Runs the CLI; with ``kill_after``, SIGKILLs it once that line has been printed. The
+    lines it prints go to the list ``said`` when one is given."""
     proc = subprocess.Popen([sys.executable, "-m", "eal.cli", *args], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     for line in proc.stdout:
+        if said is not None:
+            said.append(line)
         if kill_after is not None and line.startswith(kill_after):
             proc.send_signal(signal.SIGKILL)
             proc.wait()
@@ -43,21 +46,25 @@ def _results(out: Path):
         selections, trajectory
 
 
-# The same with pseudo-labels: each retrain then also depends on the buffer's unannotated
-# frames and the initial detector's predictions on them, which a resume must rebuild alike
-# (a threshold low enough for the tiny detector to give boxes).
-PSEUDO = {**TINY, "detector": {**TINY["detector"], "retrain_pseudo_labels": 1.0,
-                               "retrain_pseudo_label_conf": 1e-6}}
+# The same with pseudo-labels and distillation of the missed classes: each retrain then also
+# depends on the buffer's unannotated frames and the initial detector's predictions on them
+# and on its batches, which a resume must rebuild alike (a threshold low enough for the tiny
+# detector to give boxes).
+ADAPTED = {**TINY, "detector": {**TINY["detector"], "retrain_pseudo_labels": 1.0,
+                                "retrain_pseudo_label_conf": 1e-6,
+                                "retrain_distill_absent_classes": True}}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("settings", [TINY, PSEUDO], ids=["paper", "pseudo-labels"])
+@pytest.mark.parametrize("settings", [TINY, ADAPTED], ids=["paper", "pseudo-labels-distilled"])
 def test_killed_runs_resume_to_the_same_results(tmp_path, settings):
     env = {**os.environ, "EAL_CACHE": str(tmp_path / "cache"), "PYTHONUNBUFFERED": "1"}
     config = tmp_path / "tiny.json"
     config.write_text(json.dumps(settings))
     straight = tmp_path / "straight"
-    assert _eal(["run", "--config", str(config), "--out", str(straight)], env) == "finished"
+    said = []
+    assert _eal(["run", "--config", str(config), "--out", str(straight)], env,
+                said=said) == "finished"
 
     broken = tmp_path / "broken"
     # Killed while retraining in round 1: the oracle's answers of round 1 are already saved.
@@ -72,6 +79,8 @@ def test_killed_runs_resume_to_the_same_results(tmp_path, settings):
     for name, mtime in answers.items():
         assert (broken / "oracle" / name).stat().st_mtime_ns == mtime, "asked the oracle again"
     assert _results(broken) == _results(straight)
-    if settings is PSEUDO:  # the option was at work: some retrain trained on pseudo-labels
+    if settings is ADAPTED:  # the options were at work: some retrain trained on pseudo-labels,
+        # and one distilled a class its frames did not show
         written = list(straight.rglob("pseudo-labels/*/frames/images/*.png"))
         assert written, "no frame was pseudo-labelled"
+        assert any("the initial detector's probabilities as targets" in line for line in said)

@@ -143,6 +143,8 @@ ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolatio
                                                "retrain_ignore_absent_classes"): False,
                                               ("detector",
                                                "retrain_restore_absent_classes"): False,
+                                              ("detector",
+                                               "retrain_distill_absent_classes"): False,
                                               ("detector", "retrain_pseudo_labels"): 0.0,
                                               ("detector",
                                                "retrain_pseudo_label_conf"): 0.5,

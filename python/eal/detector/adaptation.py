@@ -15,7 +15,9 @@ are the retrained network's.
 :func:`restore_classes` goes further for the classes no training frame showed: the head's
 per-class tensors (the class-logit convolutions' output rows) get back their initial values,
 so that the retrain's "never this class" is undone where it is stored per class, while the
-layers shared by all classes keep what the frames taught.
+layers shared by all classes keep what the frames taught. (What the retrain's loss does with
+those classes, left out or distilled from the initial detector, is
+:class:`eal.detector.training.AbsentClasses`.)
 """
 
 from __future__ import annotations
@@ -25,7 +27,20 @@ from pathlib import Path
 
 from eal.errors import InputError
 
-__all__ = ["adapt", "check_alpha", "class_rows", "interpolate", "restore_classes"]
+__all__ = ["absent_classes_note", "adapt", "check_alpha", "class_rows", "interpolate",
+           "restore_classes"]
+
+
+def absent_classes_note(absent: list[int], class_names: list[str], config) -> str:
+    """The progress line of a retrain whose training frames show none of the classes
+    ``absent``: how many, and what the detector ``config``'s options do with them."""
+    done = [what for what, on in (
+        ("left out of the loss", config.retrain_ignore_absent_classes),
+        ("the initial detector's probabilities as targets",
+         config.retrain_distill_absent_classes),
+        ("initial head rows kept", config.retrain_restore_absent_classes)) if on]
+    return (f"{len(absent)} of {len(class_names)} classes no training frame shows: "
+            f"{', '.join(done) or 'no option acts on them'}")
 
 
 def check_alpha(alpha: float) -> float:

@@ -95,6 +95,12 @@ class DetectorConfig:
             classes that none of its training frames shows (False: every class learns from
             every frame, as in the paper, and a class the annotations miss learns only that
             it is never there). Its logits then change only through the layers it shares.
+        retrain_distill_absent_classes: the adaptation's classification loss takes the
+            initial detector's probabilities on each training batch as the targets of the
+            classes none of its training frames shows, instead of 0 (learning without
+            forgetting for those classes: :class:`eal.detector.training.AbsentClasses`);
+            each batch costs one more forward pass. Excludes
+            ``retrain_ignore_absent_classes``. False: as in the paper.
         retrain_restore_absent_classes: after the retrain (and the interpolation), the
             head's per-class tensors of the classes that none of its training frames shows
             (annotated or rehearsed, the rule ``retrain_ignore_absent_classes`` uses) get back
@@ -135,6 +141,7 @@ class DetectorConfig:
     retrain_rehearsal: float = 0.0
     retrain_ignore_absent_classes: bool = False
     retrain_restore_absent_classes: bool = False
+    retrain_distill_absent_classes: bool = False
     retrain_pseudo_labels: float = 0.0
     retrain_pseudo_label_conf: float = 0.5
     batch: int = 16
@@ -168,6 +175,8 @@ class DetectorConfig:
              "true or false"),
             ("retrain_restore_absent_classes",
              isinstance(self.retrain_restore_absent_classes, bool), "true or false"),
+            ("retrain_distill_absent_classes",
+             isinstance(self.retrain_distill_absent_classes, bool), "true or false"),
             ("retrain_pseudo_labels", 0.0 <= self.retrain_pseudo_labels <= 100.0,
              "in [0, 100]"),
             ("retrain_pseudo_label_conf", 0.0 < self.retrain_pseudo_label_conf < 1.0,
@@ -176,6 +185,10 @@ class DetectorConfig:
         for name, ok, want in checks:
             if not ok:
                 raise InputError(f"detector: {name} must be {want}, got {getattr(self, name)!r}")
+        if self.retrain_ignore_absent_classes and self.retrain_distill_absent_classes:
+            # A class weight of 0 would cancel the distilled targets as well.
+            raise InputError("detector: retrain_ignore_absent_classes and "
+                             "retrain_distill_absent_classes exclude each other; set one")
         if not _DEVICE.fullmatch(str(self.device)):
             raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
                              f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")

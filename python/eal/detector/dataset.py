@@ -161,5 +161,6 @@ def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
 def absent_classes(data_yaml: Path, classes: int) -> list[int]:
     """The classes (indices in ``0..classes-1``, increasing) that no training label of the
     dataset shows (:func:`dataset_class_counts`): those the adaptation's
-    ``retrain_ignore_absent_classes`` and ``retrain_restore_absent_classes`` act on."""
+    ``retrain_ignore_absent_classes``, ``retrain_distill_absent_classes`` and
+    ``retrain_restore_absent_classes`` act on."""
     return np.flatnonzero(dataset_class_counts(data_yaml, classes) == 0).tolist()

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
-from eal.detector.adaptation import adapt, class_rows
+from eal.detector.adaptation import absent_classes_note, adapt, class_rows
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
 from eal.detector.dataset import absent_classes
 from eal.detector.pseudo_labels import with_pseudo_labels
-from eal.detector.training import train
+from eal.detector.training import AbsentClasses, train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
     channels_last_on_cpu,
@@ -200,19 +200,19 @@ class Detector:
             data_yaml = with_pseudo_labels(self, data_yaml, annotations, unlabelled, tag, initial)
         # One rule for both options: a class is absent when no frame the retrain trains on
         # (the annotations and any rehearsal or pseudo-labelled frames) shows it.
+        loss = ("ignore" if cfg.retrain_ignore_absent_classes else
+                "distill" if cfg.retrain_distill_absent_classes else None)
         missing = (absent_classes(data_yaml, len(self.class_names))
-                   if cfg.retrain_ignore_absent_classes or cfg.retrain_restore_absent_classes
-                   else [])
-        ignored = missing if cfg.retrain_ignore_absent_classes else None
+                   if loss or cfg.retrain_restore_absent_classes else [])
         retrained = self.train_from(initial, data_yaml, cfg.retrain_epochs, cfg.retrain_lr, tag,
                                      warmup_epochs=cfg.retrain_warmup_epochs,
                                      nominal_batch=cfg.retrain_nominal_batch,
-                                     freeze=cfg.retrain_freeze, ignored_classes=ignored)
+                                     freeze=cfg.retrain_freeze,
+                                     absent=AbsentClasses(tuple(missing), loss) if loss else None)
         self.retrained_weights = retrained
+        if missing and self.progress is not None:
+            self.progress(f"  {tag}: {absent_classes_note(missing, self.class_names, cfg)}")
         absent = missing if cfg.retrain_restore_absent_classes else []
-        if absent and self.progress is not None:
-            self.progress(f"  {tag}: initial head rows kept for {len(absent)} of "
-                          f"{len(self.class_names)} classes (no training frame shows them)")
         adapted = adapt(initial, retrained, cfg.retrain_interpolation,
                         class_rows(self._net) if absent else [], absent, self.class_names)
         self.load(adapted)
@@ -240,13 +240,13 @@ class Detector:
                    warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,
                    mosaic: float = TRAIN_AUGMENTATION["mosaic"], *,
                    project: Path | None = None, resume: bool = False,
-                   save_period: int = 0, ignored_classes: Sequence[int] | None = None) -> Path:
+                   save_period: int = 0, absent: AbsentClasses | None = None) -> Path:
         """One ultralytics training (:func:`eal.detector.training.train`) into
         ``project/tag`` (default: ``workdir/train/tag``) from ``init`` (read weights; None:
         the configuration's yaml, randomly initialised); returns its
         ``last.safetensors``. With ``resume``, an unfinished training found there continues
-        from its last epoch; a finished one is returned as it is. ``ignored_classes``: class
-        indices that get no classification loss (None: ultralytics' own weighting)."""
+        from its last epoch; a finished one is returned as it is. ``absent``: what the
+        classification loss does with classes no frame shows (None: ultralytics' own loss)."""
         import time
 
         from eal.detector.training import LAST
@@ -297,7 +297,7 @@ class Detector:
         last = train(architecture=arch, class_names=self.class_names,
                      start=init.state if init is not None else None, data_yaml=data_yaml,
                      project=project, tag=tag, args=args, resume=resuming,
-                     ignored_classes=ignored_classes,
+                     absent=absent,
                      callbacks={"on_pretrain_routine_start": [keep_threads],
                                 "on_pretrain_routine_end": [skip_validation,
                                                             channels_last_on_cpu],

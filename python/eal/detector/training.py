@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Mapping, Sequence
 from copy import deepcopy
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,11 +27,71 @@ from eal.detector.architecture import build_network
 from eal.detector.weights import FORMAT, network_state, write_weights
 from eal.errors import EalError, InputError
 
-__all__ = ["LAST", "RESUME", "read_resume", "train"]
+__all__ = ["LAST", "RESUME", "AbsentClasses", "read_resume", "train"]
 
 LAST = "last.safetensors"
 RESUME = "resume.safetensors"
 RESUME_FORMAT = "eal-training-resume/1"
+
+
+@dataclass(frozen=True)
+class AbsentClasses:
+    """What a training's classification loss does with the classes none of its frames shows
+    (:func:`eal.detector.dataset.absent_classes`). On fully labelled frames its target for
+    such a class is 0 at every anchor: the frames teach only "never this class".
+
+    Attributes:
+        classes: the class indices.
+        loss: ``"ignore"``: their loss is left out (class weight 0: their logits get no
+            gradient and move only through the layers they share with the others);
+            ``"distill"``: their targets are the start network's probabilities on the same
+            augmented batch instead of 0 (learning without forgetting, for these classes
+            only), so that the shared layers keep how the start network answered for them.
+    """
+
+    classes: tuple[int, ...]
+    loss: str
+
+    def __post_init__(self) -> None:
+        if self.loss not in ("ignore", "distill"):
+            raise InputError(f"training: absent classes' loss must be 'ignore' or 'distill', "
+                             f"got {self.loss!r}")
+
+
+class _DistilledAbsentClasses:
+    """ultralytics' detection loss with a teacher's probabilities as the targets of some
+    classes. ultralytics computes the classification loss as ``bce(logits, targets)`` over
+    ``(batch, anchors, classes)``, normalised by the sum of the assigned targets; the
+    teacher's sigmoid outputs replace the targets of ``classes`` inside that call, so they
+    carry the normalisation of the zeros they replace. Every other attribute is the loss's."""
+
+    def __init__(self, criterion, teacher, classes: Sequence[int]) -> None:
+        import torch
+
+        self._criterion = criterion
+        self._teacher = teacher
+        self._classes = torch.as_tensor(list(classes), dtype=torch.long)
+        self._soft = None
+        plain_bce = criterion.bce
+
+        def soft_bce(logits, targets):
+            targets = targets.clone()
+            targets[..., self._classes] = self._soft.to(targets.dtype)
+            return plain_bce(logits, targets)
+
+        criterion.bce = soft_bce
+
+    def __call__(self, preds, batch):
+        import torch
+
+        with torch.no_grad():
+            raw = self._teacher(batch["img"])
+            scores = (raw[1] if isinstance(raw, tuple) else raw)["scores"]  # (B, C, anchors)
+            self._soft = scores.permute(0, 2, 1)[..., self._classes].sigmoid()
+        return self._criterion(preds, batch)
+
+    def __getattr__(self, name: str):
+        return getattr(self._criterion, name)
 
 
 def _optimizer_tensors(state: dict) -> tuple[dict, dict]:
@@ -105,10 +166,10 @@ def _trainer_class():
         eal_class_names: list[str]
         eal_start: Mapping | None
         eal_resume: dict | None
-        eal_ignored_classes: tuple[int, ...] | None = None
+        eal_absent: AbsentClasses | None = None
 
         def set_class_weights(self):
-            if self.eal_ignored_classes is None:
+            if self.eal_absent is None or self.eal_absent.loss != "ignore":
                 return super().set_class_weights()
             # ultralytics multiplies each class's classification loss by its weight: 0 for
             # the ignored classes (those no training frame shows), so that their logits get no
@@ -118,7 +179,7 @@ def _trainer_class():
             from ultralytics.utils.torch_utils import unwrap_model
 
             weights = torch.ones(int(self.data["nc"]), dtype=torch.float32)
-            weights[list(self.eal_ignored_classes)] = 0.0
+            weights[list(self.eal_absent.classes)] = 0.0
             unwrap_model(self.model).class_weights = weights.to(self.device)
             return None
 
@@ -133,8 +194,33 @@ def _trainer_class():
                 except RuntimeError as err:
                     raise InputError(f"training: the start weights do not fit the network: "
                                      f"{str(err).splitlines()[0]}") from err
+            if self.eal_absent is not None and self.eal_absent.loss == "distill":
+                self._distill_from_start(net)
             self.model = net
             return self.eal_resume
+
+        def _distill_from_start(self, net) -> None:
+            # The teacher is the start network (a resumed training's too: eal_start stays
+            # the initial weights), built when ultralytics first asks the model for its loss,
+            # on the model's device by then.
+            from eal.detector.ultralytics_glue import inference_network
+
+            if self.eal_start is None:
+                raise InputError("training: distillation needs start weights")
+            plain_criterion = net.init_criterion
+
+            def init_criterion():
+                teacher = build_network(self.eal_architecture, self.data["nc"],
+                                        self.eal_class_names, verbose=False,
+                                        channels=self.data.get("channels", 3))
+                teacher.load_state_dict(self.eal_start, strict=True)
+                teacher = teacher.to(next(net.parameters()).device).eval()
+                for p in teacher.parameters():
+                    p.requires_grad_(False)
+                return _DistilledAbsentClasses(plain_criterion(), inference_network(teacher),
+                                               self.eal_absent.classes)
+
+            net.init_criterion = init_criterion
 
         def resume_training(self, ckpt):
             if ckpt is None:
@@ -192,7 +278,7 @@ def _trainer_class():
 def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping | None,
           data_yaml: Path, project: Path, tag: str, args: dict[str, Any],
           callbacks: Mapping[str, Sequence[Callable]] | None = None,
-          resume: bool = False, ignored_classes: Sequence[int] | None = None) -> Path:
+          resume: bool = False, absent: AbsentClasses | None = None) -> Path:
     """Trains a network of ``architecture`` from ``start`` (a state dict; None: torch's
     random initialisation) on a YOLO dataset, into ``project/tag``.
 
@@ -201,9 +287,8 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
         callbacks: extra ultralytics callbacks by event.
         resume: continue an interrupted training found in ``project/tag`` from its last
             epoch (:func:`read_resume`); without one, train from the start.
-        ignored_classes: class indices the classification loss leaves out (their logits get
-            no gradient; :func:`eal.detector.dataset.absent_classes` gives the classes a
-            training set does not show); None: ultralytics' own class weighting.
+        absent: what the classification loss does with the classes the training set does
+            not show (:class:`AbsentClasses`); None: ultralytics' own loss.
 
     Returns:
         ``project/tag/weights/last.safetensors``: the final EMA weights.
@@ -224,12 +309,12 @@ def train(*, architecture: Mapping, class_names: Sequence[str], start: Mapping |
     trainer.eal_class_names = list(class_names)
     trainer.eal_start = start
     trainer.eal_resume = resume_state
-    if ignored_classes is not None:
+    if absent is not None and absent.classes:
         nc = len(class_names)
-        bad = [c for c in ignored_classes if not 0 <= int(c) < nc]
+        bad = [c for c in absent.classes if not 0 <= int(c) < nc]
         if bad:
-            raise InputError(f"training: ignored classes {bad} are not in 0-{nc - 1}")
-        trainer.eal_ignored_classes = tuple(int(c) for c in ignored_classes)
+            raise InputError(f"training: absent classes {bad} are not in 0-{nc - 1}")
+        trainer.eal_absent = absent
     trainer.train()
     last = Path(trainer.wdir) / LAST
     if not last.is_file():
