@@ -51,7 +51,8 @@ def main() -> None:
         loss = float(np.mean(change[missed])) if missed else None
         evaluated = len(shown_classes) + len(missed)
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
-                        "seed": r.seed, "missed_classes": len(missed),
+                        "seed": r.seed, "held_out_classes": evaluated,
+                        "missed_classes": len(missed),
                         "gain": r.metric(-1, "map50") - r.metric(0, "map50"),
                         "missed_class_loss": loss,
                         "shown_class_gain": (float(np.mean(change[shown_classes]))

@@ -158,6 +158,11 @@ def test_shipped_sweep_files_expand():
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400
     small = expand(load_sweep(configs / "sweep-paper-small.toml", "paper"))
     assert len(small) == 75 and {cfg.rounds for _, cfg in small} == {10}
+    # Every CPU sweep file reads, its detector settings checked (45 or 36 runs each).
+    for path in sorted(configs.glob("sweep-cpu*.toml")):
+        assert len(expand(load_sweep(path))) in (45, 36), path.name
+    distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
+    assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
