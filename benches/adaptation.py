@@ -142,6 +142,7 @@ def main() -> None:
     if args.summary is not None:
         rows = [r for path in args.summary for r in json.loads(path.read_text())["rows"]
                 if args.options is None or r["option"] in ("initial", *args.options)]
+        check_same_frames(rows)
         _print_summary(rows)
         if args.out is not None:
             about = ("benches/adaptation.py's recipe rule over the rows of "
@@ -193,6 +194,7 @@ def main() -> None:
                                           truths[:size], names,
                                           names=[f"view{k:04d}" for k in range(size)])
                 shown = np.concatenate([t.classes for t in truths[:size]])
+                digest = frames_digest(frames[:size])
                 for option in args.options:
                     config = replace(quick.detector, **OPTIONS[option])
                     det = shipped_detector(config, Path(work) / f"{option}-{size}")
@@ -209,7 +211,7 @@ def main() -> None:
                         seen, missed = annotated_split(ap, shown.tolist())
                         rows.append({
                             "house": house, "views": views, "frames": size, "option": option,
-                            "alpha": alpha,
+                            "alpha": alpha, "frames_sha256": digest,
                             "map50": float(m.map50),
                             "map50_shown": float(np.nanmean(ap[seen])) if seen else None,
                             "map50_missed": float(np.nanmean(ap[missed])) if missed else None,
@@ -228,6 +230,32 @@ def main() -> None:
     if args.out:
         _write(args.out, args, rows, time.perf_counter() - started_all)
     _print_summary(rows)
+
+
+def frames_digest(frames) -> str:
+    """SHA-256 of an annotation set's pixels (uint8 frames, in order): rows of two outputs
+    compare retrains only where their digests agree."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for frame in frames:
+        h.update(np.ascontiguousarray(frame, np.uint8).tobytes())
+    return h.hexdigest()
+
+
+def check_same_frames(rows: list[dict]) -> None:
+    """Raises SystemExit when rows of one house, kind of views and size were retrained on
+    different frames (their ``frames_sha256`` differ: e.g. a run's selections made again);
+    rows written before the digest existed are not checked."""
+    seen: dict[tuple, str] = {}
+    for r in rows:
+        if r.get("frames_sha256") is None:
+            continue
+        key = (r["house"], r["views"], r["frames"])
+        if seen.setdefault(key, r["frames_sha256"]) != r["frames_sha256"]:
+            raise SystemExit(f"adaptation: rows of house {key[0]}, {key[1]}, {key[2]} frames "
+                             f"were retrained on different frames; compare only outputs "
+                             f"made on the same sets")
 
 
 def choose(rows: list[dict]) -> dict:

@@ -304,6 +304,22 @@ def test_the_adaptation_bench_retrains_on_a_runs_selections_in_round_order(tmp_p
         bench._selected_views(unfinished, 64)
 
 
+def test_the_adaptation_bench_compares_rows_only_on_the_same_frames():
+    bench = _bench("adaptation")
+    a = [np.zeros((4, 4, 3), np.uint8), np.ones((4, 4, 3), np.uint8)]
+    assert bench.frames_digest(a) == bench.frames_digest([f.copy() for f in a])
+    assert bench.frames_digest(a) != bench.frames_digest(a[::-1])
+
+    def row(digest, frames=40):
+        return {"house": 1003, "views": "selections of run", "frames": frames,
+                "frames_sha256": digest}
+
+    bench.check_same_frames([row("x"), row("x"), row("y", 80), row(None), {"house": 1003,
+                             "views": "selections of run", "frames": 40}])
+    with pytest.raises(SystemExit, match="different frames"):
+        bench.check_same_frames([row("x"), row("y")])
+
+
 def _targets_run(folder: Path, score: str, house: int, ap50: tuple[list, list],
                  labelled: list[int]) -> None:
     """A finished two-round run as ``benches/adaptation_targets.py`` reads it: config,
