@@ -12,6 +12,10 @@ three places that touch pickles:
   float16 as ultralytics' own checkpoint rounds them) beside ``weights/resume.safetensors``
   (the optimiser's tensors, the EMA's update count and the epoch, in the header);
 - a resume reads those two files (tensors and JSON only) instead of ``last.pt``.
+
+It also sets what the classification loss does with the classes no training frame shows
+(:class:`AbsentClasses`): ultralytics' class weights, or the start network's probabilities
+as their targets.
 """
 
 from __future__ import annotations
