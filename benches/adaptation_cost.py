@@ -1,14 +1,16 @@
-"""What the adaptation recipe costs a whole run: the quick preset (house 1000, seed 0) with
-the paper's protocol and with the recipe, one after the other in one process on one
-machine; wall time, the process's CPU time and each phase's time from the runs' metrics.
+"""What an adaptation recipe costs a whole run: the quick preset (house 1000, seed 0) with a
+baseline's detector settings (by default none: the paper's protocol) and with the recipe's,
+one after the other in one process on one machine; wall time, the process's CPU time and
+each phase's time from the runs' metrics.
 
     OMP_NUM_THREADS=1 python benches/adaptation_cost.py [--out FILE.json] [--work DIR]
-        [--recipe retrain_interpolation=0.35 ...]
+        [--recipe retrain_interpolation=0.35 ...] [--baseline KEY=VALUE ...]
 
-``--recipe`` takes the recipe's detector settings (default: ``retrain_interpolation=0.35``).
-Wall time compares the two runs on an idle machine only; the CPU time of a one-thread run
-(``OMP_NUM_THREADS=1``) is the work done, and stays comparable when other processes share
-the cores (both are written, with their ratios).
+``--recipe`` takes the recipe's detector settings (default: ``retrain_interpolation=0.35``),
+``--baseline`` the baseline's (e.g. ``retrain_interpolation=0.25`` against a recipe that adds
+``retrain_distill_absent_classes=true``). Wall time compares the two runs on an idle machine
+only; the CPU time of a one-thread run (``OMP_NUM_THREADS=1``) is the work done, and stays
+comparable when other processes share the cores (both are written, with their ratios).
 
 Target (issue-level): the recipe's run takes at most 1.3x the protocol's.
 """
@@ -33,13 +35,18 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=Path("runs/adaptation-cost"))
     parser.add_argument("--recipe", nargs="+", default=["retrain_interpolation=0.35"],
                         metavar="KEY=VALUE", help="the recipe's detector settings")
+    parser.add_argument("--baseline", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="the baseline's detector settings (default: the paper's protocol)")
     args = parser.parse_args()
     from eal.config import settings_from_assignments
 
-    recipe = settings_from_assignments([f"detector.{item}" for item in args.recipe])
+    def detector_settings(items: list[str]) -> dict:
+        return settings_from_assignments([f"detector.{item}" for item in items])
+
     os.environ.setdefault("MUJOCO_GL", "egl")
     rows = []
-    for name, settings in (("protocol", {}), ("recipe", recipe)):
+    for name, settings in (("baseline", detector_settings(args.baseline)),
+                           ("recipe", detector_settings(args.recipe))):
         out = args.work / name
         shutil.rmtree(out, ignore_errors=True)
         start, cpu_start = time.perf_counter(), time.process_time()
@@ -57,10 +64,10 @@ def main() -> None:
                           "cpus": os.cpu_count(),
                           "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
               "load_average_at_end": os.getloadavg(),
-              "runs": rows, "ratio_recipe_over_protocol": rows[1]["wall_s"] / rows[0]["wall_s"],
-              "cpu_ratio_recipe_over_protocol": rows[1]["cpu_s"] / rows[0]["cpu_s"]}
-    print(f"recipe / protocol: {record['ratio_recipe_over_protocol']:.3f}x wall, "
-          f"{record['cpu_ratio_recipe_over_protocol']:.3f}x CPU time")
+              "runs": rows, "ratio_recipe_over_baseline": rows[1]["wall_s"] / rows[0]["wall_s"],
+              "cpu_ratio_recipe_over_baseline": rows[1]["cpu_s"] / rows[0]["cpu_s"]}
+    print(f"recipe / baseline: {record['ratio_recipe_over_baseline']:.3f}x wall, "
+          f"{record['cpu_ratio_recipe_over_baseline']:.3f}x CPU time")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(record, indent=1) + "\n")

@@ -3,12 +3,15 @@ at round 0, round 1 and the last round; the AP50 the held-out classes that no an
 shows lose by the last round; the rank correlation of the number of such classes with a
 run's gain; and P(Oracle > Random) with its interval.
 
-    python benches/adaptation_targets.py RUNS_DIR [RUNS_DIR ...] [--out FILE.json]
+    python benches/adaptation_targets.py RUNS [RUNS ...] [--earlier TARGETS.json ...]
+        [--out FILE.json]
 
-Each RUNS_DIR is a folder of run folders (``eal sweep --out``), pooled: the classes a run's
-annotations show are read from its ``annotations/labels``; everything else from
-``metrics.json``. The JSON keeps each run's row (``per_run``: missed classes, gain, what the
-missed classes lose) so that later runs can be pooled with these without their folders.
+Each RUNS is a folder of run folders (``eal sweep --out``) or a report's ``runs.csv``,
+pooled: the classes a run's annotations show are read from its ``annotations/labels``;
+everything else from ``metrics.json``. The JSON keeps each run's row (``per_run``: missed
+classes, gain, what the missed classes lose), so that later runs can be pooled with these
+without their folders: a run read from a ``runs.csv`` (its mAP50 by round) takes its
+per-class row from the ``--earlier`` result that holds it, by run name.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--earlier", type=Path, nargs="+", default=[],
+                        help="targets JSON files whose per_run rows the runs of a runs.csv take")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
@@ -38,10 +43,19 @@ def main() -> None:
     runs = [r for folder in args.runs for r in find_runs(folder)]
     if not runs:
         raise SystemExit(f"targets: no finished run under {', '.join(map(str, args.runs))}")
+    earlier = {row["run"]: row for path in args.earlier
+               for row in json.loads(path.read_text())["per_run"]}
+    names = [r.path.name for r in runs]
+    if len(set(names)) < len(names):
+        twice = sorted({n for n in names if names.count(n) > 1})
+        raise SystemExit(f"targets: runs {', '.join(twice)} are given more than once")
     by_method = defaultdict(list)
     per_run = []
     for r in runs:
         by_method[r.method].append(r)
+        if "ap50" not in r.rounds[0]:  # a run of a runs.csv: its row from an earlier result
+            per_run.append(_earlier_row(r, earlier))
+            continue
         ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
         ap_last = np.array([np.nan if v is None else v for v in r.rounds[-1]["ap50"]],
                            np.float64)
@@ -61,6 +75,7 @@ def main() -> None:
     missed_counts = [row["missed_classes"] for row in per_run]
     gains = [row["gain"] for row in per_run]
     losses = [row["missed_class_loss"] for row in per_run if row["missed_class_loss"] is not None]
+
     def rank_correlation(values):
         return (float(spearmanr(missed_counts, values, nan_policy="omit").statistic)
                 if len(set(missed_counts)) > 1 else None)
@@ -102,6 +117,24 @@ def main() -> None:
                      indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n")
+
+
+def _earlier_row(run, earlier: dict[str, dict]) -> dict:
+    """``run``'s per-class row from an earlier result, checked against what the runs.csv
+    says of it (method, house, seed and gain), so that a row is never paired with another
+    run of the same name."""
+    row = earlier.get(run.path.name)
+    if row is None:
+        raise SystemExit(f"targets: {run.path} comes from a runs.csv, which has no per-class "
+                         f"AP50; give the targets JSON that holds its row with --earlier")
+    gain = run.metric(-1, "map50") - run.metric(0, "map50")
+    if ((row["method"], row["house"], row["seed"]) != (run.method, run.house, run.seed)
+            or not np.isclose(row["gain"], gain, rtol=0, atol=1e-9)):
+        raise SystemExit(f"targets: the earlier row of {run.path.name} (method "
+                         f"{row['method']!r}, house {row['house']}, seed {row['seed']}, gain "
+                         f"{row['gain']:+.6f}) does not match its runs.csv ({run.method!r}, "
+                         f"house {run.house}, seed {run.seed}, gain {gain:+.6f})")
+    return row
 
 
 if __name__ == "__main__":

@@ -374,3 +374,86 @@ def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monke
     assert rows[1000]["gain_if_missed_kept"] == pytest.approx(0.4 / 3)
     assert rows[1001]["gain_if_missed_kept"] == pytest.approx(rows[1001]["gain"])
     assert result["missed_classes_vs_gain_if_missed_kept_spearman"] == pytest.approx(-1.0)
+
+
+def test_the_targets_bench_pools_a_runs_table_with_its_earlier_rows(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from eal.experiments.runs import find_runs, write_runs_table
+
+    bench = _bench("adaptation_targets")
+    _targets_run(tmp_path / "a", "discrepancy", 1000, ([0.5, 0.5, 0.6], [0.7, 0.7, 0.2]),
+                 [0, 1])
+    _targets_run(tmp_path / "b", "discrepancy", 1001, ([0.5, 0.5, 0.6], [0.8, 0.8, 0.8]),
+                 [0, 1, 2])
+    earlier = tmp_path / "earlier.json"
+    monkeypatch.setattr(sys, "argv", ["t", str(tmp_path / "a"), "--out", str(earlier)])
+    bench.main()
+    table = tmp_path / "runs.csv"  # house 1000 as a report keeps it, without its folder
+    write_runs_table(find_runs(tmp_path / "a"), table)
+
+    both = tmp_path / "both.json"
+    monkeypatch.setattr(sys, "argv", ["t", str(table), str(tmp_path / "b"), "--earlier",
+                                      str(earlier), "--out", str(both)])
+    bench.main()
+    pooled = json.loads(both.read_text())
+    monkeypatch.setattr(sys, "argv", ["t", str(tmp_path / "a"), str(tmp_path / "b"),
+                                      "--out", str(tmp_path / "folders.json")])
+    bench.main()
+    from_folders = json.loads((tmp_path / "folders.json").read_text())
+    assert pooled == from_folders  # the table with its earlier rows reads as its folders
+
+    # Without the earlier rows, or with rows of another run under that name: a clear stop.
+    monkeypatch.setattr(sys, "argv", ["t", str(table), str(tmp_path / "b")])
+    with pytest.raises(SystemExit, match="--earlier"):
+        bench.main()
+    wrong = json.loads(earlier.read_text())
+    wrong["per_run"][0]["gain"] += 0.1
+    earlier.write_text(json.dumps(wrong))
+    monkeypatch.setattr(sys, "argv", ["t", str(table), "--earlier", str(earlier)])
+    with pytest.raises(SystemExit, match="does not match"):
+        bench.main()
+    # One run given twice (its folder and its table) would count twice.
+    monkeypatch.setattr(sys, "argv", ["t", str(table), str(tmp_path / "a"), "--earlier",
+                                      str(earlier)])
+    with pytest.raises(SystemExit, match="more than once"):
+        bench.main()
+
+
+def test_the_cost_bench_runs_the_baseline_and_the_recipe_as_given(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    import eal
+    from eal.run import RunResult
+
+    bench = _bench("adaptation_cost")
+    calls = []
+
+    def fake_run_experiment(preset, out, *, settings, progress):  # a double for the two runs
+        calls.append((preset, settings))
+        metrics = [{"map50": 0.5, "time_retrain_s": 2.0 if settings.get("detector", {}).get(
+            "retrain_distill_absent_classes") else 1.0}]
+        return RunResult(Path(out), None, metrics)
+
+    monkeypatch.setattr(eal, "run_experiment", fake_run_experiment)
+    out = tmp_path / "cost.json"
+    monkeypatch.setattr(sys, "argv", [
+        "adaptation_cost.py", "--work", str(tmp_path / "work"), "--out", str(out),
+        "--baseline", "retrain_interpolation=0.25",
+        "--recipe", "retrain_interpolation=0.25", "retrain_distill_absent_classes=true"])
+    bench.main()
+    assert calls == [
+        ("quick", {"detector": {"retrain_interpolation": 0.25}}),
+        ("quick", {"detector": {"retrain_interpolation": 0.25,
+                                "retrain_distill_absent_classes": True}})]
+    record = json.loads(out.read_text())
+    assert [r["run"] for r in record["runs"]] == ["baseline", "recipe"]
+    assert [r["phases_s"]["time_retrain_s"] for r in record["runs"]] == [1.0, 2.0]
+    assert record["ratio_recipe_over_baseline"] > 0
+
+    calls.clear()  # without --baseline the baseline is the paper's protocol: no settings
+    monkeypatch.setattr(sys, "argv", ["adaptation_cost.py", "--work", str(tmp_path / "work")])
+    bench.main()
+    assert calls == [("quick", {}), ("quick", {"detector": {"retrain_interpolation": 0.35}})]
