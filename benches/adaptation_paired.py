@@ -9,6 +9,12 @@ PROTOCOL_REPEAT_CSV the ``repeat.csv`` of ``eal repeat`` on the protocol's two e
 (docs/results-cpu/rerun/repeat/repeat.csv), each recipe run compared with both executions of
 its configuration (two pairs a configuration and round), or the ``runs.csv`` of one
 execution (docs/results-cpu/agents-rerun/runs.csv: one pair).
+
+``--by-class RECIPE_TARGETS PROTOCOL_TARGETS`` (two ``benches/adaptation_targets.py``
+results) adds the same configurations' gain split by class, paired where both results hold
+a row of the configuration: what the classes the annotations show gain, how many held-out
+classes the annotations miss and what those lose. After round 1 the two runs of a pair
+select different frames, so their shown and missed classes are not the same set.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("recipe", type=Path)
     parser.add_argument("protocol", type=Path)
+    parser.add_argument("--by-class", type=Path, nargs=2, default=None,
+                        metavar=("RECIPE_TARGETS", "PROTOCOL_TARGETS"))
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
@@ -66,9 +74,46 @@ def main() -> None:
                                               and p["round"] == last])
                                   for m in sorted({p["method"] for p in pairs})},
               "pairs": pairs}
+    if args.by_class is not None:
+        result["by_class"] = by_class_pairs(*args.by_class)
     print(json.dumps({k: v for k, v in result.items() if k != "pairs"}, indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n")
+
+
+def by_class_pairs(recipe_targets: Path, protocol_targets: Path) -> dict:
+    """The per-run rows of two targets results (``per_run``), paired by (method, house, seed):
+    the mean and range of the recipe's minus the protocol's shown-class gain, the mean number
+    of missed held-out classes of each, and each one's mean missed-class loss over its runs
+    that miss one."""
+    def rows(path: Path) -> dict[tuple, dict]:
+        return {(r["method"], r["house"], r["seed"]): r
+                for r in json.loads(path.read_text())["per_run"]}
+
+    recipe, protocol = rows(recipe_targets), rows(protocol_targets)
+    keys = sorted(recipe.keys() & protocol.keys())
+    if not keys:
+        raise SystemExit(f"paired: {recipe_targets} and {protocol_targets} share no "
+                         f"configuration")
+
+    def mean(values: list) -> float | None:
+        kept = [v for v in values if v is not None]
+        return float(np.mean(kept)) if kept else None
+
+    shown = [(recipe[k]["shown_class_gain"], protocol[k]["shown_class_gain"]) for k in keys]
+    d = np.array([a - b for a, b in shown if a is not None and b is not None])
+    return {"configurations": len(keys),
+            "shown_class_gain": {"recipe": mean([a for a, _ in shown]),
+                                 "protocol": mean([b for _, b in shown]), "pairs": len(d),
+                                 "mean_difference": float(d.mean()) if len(d) else None,
+                                 "min_difference": float(d.min()) if len(d) else None,
+                                 "max_difference": float(d.max()) if len(d) else None,
+                                 "recipe_higher": int((d > 0).sum())},
+            "missed_classes": {side: float(np.mean([rows_[k]["missed_classes"] for k in keys]))
+                               for side, rows_ in (("recipe", recipe), ("protocol", protocol))},
+            "missed_class_loss": {side: mean([rows_[k]["missed_class_loss"] for k in keys])
+                                  for side, rows_ in (("recipe", recipe),
+                                                      ("protocol", protocol))}}
 
 
 if __name__ == "__main__":

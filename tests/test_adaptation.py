@@ -457,3 +457,51 @@ def test_the_cost_bench_runs_the_baseline_and_the_recipe_as_given(tmp_path, monk
     monkeypatch.setattr(sys, "argv", ["adaptation_cost.py", "--work", str(tmp_path / "work")])
     bench.main()
     assert calls == [("quick", {}), ("quick", {"detector": {"retrain_interpolation": 0.35}})]
+
+
+def test_the_paired_bench_pairs_runs_and_their_gain_by_class(tmp_path, monkeypatch):
+    import csv
+    import json
+    import sys
+
+    def runs_csv(path: Path, map50: dict[tuple[str, int], list[float]]) -> None:
+        with path.open("w", newline="") as fh:
+            w = csv.DictWriter(fh, ["run", "method", "house", "seed", "round", "map50"])
+            w.writeheader()
+            for (method, house), values in map50.items():
+                for k, v in enumerate(values):
+                    w.writerow({"run": f"{method}-{house}", "method": method, "house": house,
+                                "seed": 1, "round": k, "map50": v})
+
+    def targets(path: Path, rows: list[tuple[str, int, float, int, float | None]]) -> None:
+        path.write_text(json.dumps({"per_run": [
+            {"method": m, "house": h, "seed": 1, "shown_class_gain": shown,
+             "missed_classes": missed, "missed_class_loss": loss}
+            for m, h, shown, missed, loss in rows]}))
+
+    runs_csv(tmp_path / "recipe.csv", {("random / adaptive", 1000): [0.6, 0.65, 0.7],
+                                       ("random / adaptive", 1001): [0.6, 0.6, 0.64]})
+    runs_csv(tmp_path / "protocol.csv", {("random / adaptive", 1000): [0.6, 0.62, 0.72],
+                                         ("random / adaptive", 1001): [0.6, 0.61, 0.6]})
+    targets(tmp_path / "rt.json", [("random / adaptive", 1000, 0.10, 1, -0.01),
+                                   ("random / adaptive", 1001, 0.05, 0, None)])
+    targets(tmp_path / "pt.json", [("random / adaptive", 1000, 0.14, 2, -0.08),
+                                   ("random / adaptive", 1001, 0.02, 0, None),
+                                   ("count / adaptive", 1000, 0.3, 0, None)])  # unpaired
+    out = tmp_path / "paired.json"
+    monkeypatch.setattr(sys, "argv", ["p", str(tmp_path / "recipe.csv"),
+                                      str(tmp_path / "protocol.csv"), "--by-class",
+                                      str(tmp_path / "rt.json"), str(tmp_path / "pt.json"),
+                                      "--out", str(out)])
+    _bench("adaptation_paired").main()
+    result = json.loads(out.read_text())
+    assert result["final"]["pairs"] == 2 and result["final"]["recipe_higher"] == 1
+    assert result["final"]["mean"] == pytest.approx(((0.7 - 0.72) + (0.64 - 0.6)) / 2)
+    by_class = result["by_class"]
+    assert by_class["configurations"] == 2
+    assert by_class["shown_class_gain"]["mean_difference"] == pytest.approx(
+        ((0.10 - 0.14) + (0.05 - 0.02)) / 2)
+    assert by_class["shown_class_gain"]["recipe_higher"] == 1
+    assert by_class["missed_classes"] == {"recipe": 0.5, "protocol": 1.0}
+    assert by_class["missed_class_loss"] == {"recipe": pytest.approx(-0.01),
+                                             "protocol": pytest.approx(-0.08)}
