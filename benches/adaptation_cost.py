@@ -11,6 +11,9 @@ each phase's time from the runs' metrics.
 ``retrain_distill_absent_classes=true``). Wall time compares the two runs on an idle machine
 only; the CPU time of a one-thread run (``OMP_NUM_THREADS=1``) is the work done, and stays
 comparable when other processes share the cores (both are written, with their ratios).
+Before either run is timed, the caches both share are filled (the initial detector, the
+house's rendered held-out set), so that the first run does not pay what the second reuses;
+each row also says the time outside the run's phases (``outside_phases_s``: start-up, plots).
 
 Target (issue-level): the recipe's run takes at most 1.3x the protocol's.
 """
@@ -44,6 +47,7 @@ def main() -> None:
         return settings_from_assignments([f"detector.{item}" for item in items])
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    warm_caches()
     rows = []
     for name, settings in (("baseline", detector_settings(args.baseline)),
                            ("recipe", detector_settings(args.recipe))):
@@ -58,7 +62,8 @@ def main() -> None:
                 if k.startswith("time_") and isinstance(v, int | float):
                     phases[k] = phases.get(k, 0.0) + float(v)
         rows.append({"run": name, "settings": settings, "wall_s": wall, "cpu_s": cpu,
-                     "phases_s": phases, "map50": result.map50})
+                     "phases_s": phases, "outside_phases_s": wall - sum(phases.values()),
+                     "map50": result.map50})
         print(json.dumps(rows[-1]), flush=True)
     record = {"machine": {"processor": cpu_model() or platform.machine(),
                           "cpus": os.cpu_count(),
@@ -71,6 +76,19 @@ def main() -> None:
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(record, indent=1) + "\n")
+
+
+def warm_caches() -> None:
+    """Fills what both timed runs read from eal's cache: the quick preset's initial detector
+    and its house's held-out set, rendered once and kept."""
+    from eal.backends import get_backend
+    from eal.config import load_config
+
+    config = load_config("quick")
+    backend = get_backend(config.env)
+    backend.prepare(config, lambda _: None)
+    with backend.open(config, lambda _: None) as scene:
+        scene.eval_set()
 
 
 if __name__ == "__main__":

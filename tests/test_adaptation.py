@@ -438,6 +438,7 @@ def test_the_cost_bench_runs_the_baseline_and_the_recipe_as_given(tmp_path, monk
         return RunResult(Path(out), None, metrics)
 
     monkeypatch.setattr(eal, "run_experiment", fake_run_experiment)
+    monkeypatch.setattr(bench, "warm_caches", lambda: calls.append("warm"))
     out = tmp_path / "cost.json"
     monkeypatch.setattr(sys, "argv", [
         "adaptation_cost.py", "--work", str(tmp_path / "work"), "--out", str(out),
@@ -445,18 +446,21 @@ def test_the_cost_bench_runs_the_baseline_and_the_recipe_as_given(tmp_path, monk
         "--recipe", "retrain_interpolation=0.25", "retrain_distill_absent_classes=true"])
     bench.main()
     assert calls == [
+        "warm",  # the shared caches filled before either run is timed
         ("quick", {"detector": {"retrain_interpolation": 0.25}}),
         ("quick", {"detector": {"retrain_interpolation": 0.25,
                                 "retrain_distill_absent_classes": True}})]
     record = json.loads(out.read_text())
     assert [r["run"] for r in record["runs"]] == ["baseline", "recipe"]
     assert [r["phases_s"]["time_retrain_s"] for r in record["runs"]] == [1.0, 2.0]
+    assert all(r["outside_phases_s"] < 0 for r in record["runs"])  # a double takes no time
     assert record["ratio_recipe_over_baseline"] > 0
 
     calls.clear()  # without --baseline the baseline is the paper's protocol: no settings
     monkeypatch.setattr(sys, "argv", ["adaptation_cost.py", "--work", str(tmp_path / "work")])
     bench.main()
-    assert calls == [("quick", {}), ("quick", {"detector": {"retrain_interpolation": 0.35}})]
+    assert calls == ["warm", ("quick", {}),
+                     ("quick", {"detector": {"retrain_interpolation": 0.35}})]
 
 
 def test_the_paired_bench_pairs_runs_and_their_gain_by_class(tmp_path, monkeypatch):
