@@ -15,6 +15,8 @@ results) adds the same configurations' gain split by class, paired where both re
 a row of the configuration: what the classes the annotations show gain, how many held-out
 classes the annotations miss and what those lose. After round 1 the two runs of a pair
 select different frames, so their shown and missed classes are not the same set.
+``--split-by-missed RECIPE_TARGETS`` splits the last round's pairs by whether the recipe's
+run misses a held-out class (``final_by_missed``), which needs the recipe's rows only.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ def main() -> None:
     parser.add_argument("protocol", type=Path)
     parser.add_argument("--by-class", type=Path, nargs=2, default=None,
                         metavar=("RECIPE_TARGETS", "PROTOCOL_TARGETS"))
+    parser.add_argument("--split-by-missed", type=Path, default=None,
+                        metavar="RECIPE_TARGETS")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
 
@@ -76,6 +80,20 @@ def main() -> None:
               "pairs": pairs}
     if args.by_class is not None:
         result["by_class"] = by_class_pairs(*args.by_class)
+    if args.split_by_missed is not None:
+        missed = {(r["method"], r["house"], r["seed"]): r["missed_classes"]
+                  for r in json.loads(args.split_by_missed.read_text())["per_run"]}
+        final = [p for p in pairs if p["round"] == last]
+        unknown = [p for p in final if (p["method"], p["house"], p["seed"]) not in missed]
+        if unknown:
+            raise SystemExit(f"paired: {args.split_by_missed} has no row of "
+                             f"{unknown[0]['method']}, house {unknown[0]['house']}, seed "
+                             f"{unknown[0]['seed']}")
+        groups = {"none_missed": [p for p in final
+                                  if missed[(p["method"], p["house"], p["seed"])] == 0],
+                  "some_missed": [p for p in final
+                                  if missed[(p["method"], p["house"], p["seed"])] > 0]}
+        result["final_by_missed"] = {k: summary(v) if v else None for k, v in groups.items()}
     print(json.dumps({k: v for k, v in result.items() if k != "pairs"}, indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n")

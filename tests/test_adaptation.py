@@ -509,3 +509,16 @@ def test_the_paired_bench_pairs_runs_and_their_gain_by_class(tmp_path, monkeypat
     assert by_class["missed_classes"] == {"recipe": 0.5, "protocol": 1.0}
     assert by_class["missed_class_loss"] == {"recipe": pytest.approx(-0.01),
                                              "protocol": pytest.approx(-0.08)}
+
+    # The last round's pairs split by whether the recipe's run misses a held-out class.
+    monkeypatch.setattr(sys, "argv", ["p", str(tmp_path / "recipe.csv"),
+                                      str(tmp_path / "protocol.csv"), "--split-by-missed",
+                                      str(tmp_path / "rt.json"), "--out", str(out)])
+    _bench("adaptation_paired").main()
+    split = json.loads(out.read_text())["final_by_missed"]
+    assert split["some_missed"]["pairs"] == 1 and split["none_missed"]["pairs"] == 1
+    assert split["some_missed"]["mean"] == pytest.approx(0.7 - 0.72)  # house 1000
+    assert split["none_missed"]["mean"] == pytest.approx(0.64 - 0.6)  # house 1001
+    targets(tmp_path / "rt.json", [("random / adaptive", 1000, 0.10, 1, -0.01)])
+    with pytest.raises(SystemExit, match="no row of random / adaptive, house 1001"):
+        _bench("adaptation_paired").main()
