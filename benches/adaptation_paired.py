@@ -81,22 +81,27 @@ def main() -> None:
     if args.by_class is not None:
         result["by_class"] = by_class_pairs(*args.by_class)
     if args.split_by_missed is not None:
-        missed = {(r["method"], r["house"], r["seed"]): r["missed_classes"]
-                  for r in json.loads(args.split_by_missed.read_text())["per_run"]}
-        final = [p for p in pairs if p["round"] == last]
-        unknown = [p for p in final if (p["method"], p["house"], p["seed"]) not in missed]
-        if unknown:
-            raise SystemExit(f"paired: {args.split_by_missed} has no row of "
-                             f"{unknown[0]['method']}, house {unknown[0]['house']}, seed "
-                             f"{unknown[0]['seed']}")
-        groups = {"none_missed": [p for p in final
-                                  if missed[(p["method"], p["house"], p["seed"])] == 0],
-                  "some_missed": [p for p in final
-                                  if missed[(p["method"], p["house"], p["seed"])] > 0]}
+        rows_by_key = _per_run_rows(args.split_by_missed)
+        groups: dict[str, list[dict]] = {"none_missed": [], "some_missed": []}
+        for p in pairs:
+            if p["round"] != last:
+                continue
+            row = rows_by_key.get((p["method"], p["house"], p["seed"]))
+            if row is None:
+                raise SystemExit(f"paired: {args.split_by_missed} has no row of "
+                                 f"{p['method']}, house {p['house']}, seed {p['seed']}")
+            groups["some_missed" if row["missed_classes"] > 0 else "none_missed"].append(p)
         result["final_by_missed"] = {k: summary(v) if v else None for k, v in groups.items()}
     print(json.dumps({k: v for k, v in result.items() if k != "pairs"}, indent=1))
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n")
+
+
+def _per_run_rows(path: Path) -> dict[tuple, dict]:
+    """The ``per_run`` rows of a ``benches/adaptation_targets.py`` result, by (method, house,
+    seed)."""
+    return {(r["method"], r["house"], r["seed"]): r
+            for r in json.loads(path.read_text())["per_run"]}
 
 
 def by_class_pairs(recipe_targets: Path, protocol_targets: Path) -> dict:
@@ -104,11 +109,7 @@ def by_class_pairs(recipe_targets: Path, protocol_targets: Path) -> dict:
     the mean and range of the recipe's minus the protocol's shown-class gain, the mean number
     of missed held-out classes of each, and each one's mean missed-class loss over its runs
     that miss one."""
-    def rows(path: Path) -> dict[tuple, dict]:
-        return {(r["method"], r["house"], r["seed"]): r
-                for r in json.loads(path.read_text())["per_run"]}
-
-    recipe, protocol = rows(recipe_targets), rows(protocol_targets)
+    recipe, protocol = _per_run_rows(recipe_targets), _per_run_rows(protocol_targets)
     keys = sorted(recipe.keys() & protocol.keys())
     if not keys:
         raise SystemExit(f"paired: {recipe_targets} and {protocol_targets} share no "

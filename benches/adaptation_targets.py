@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -45,9 +45,8 @@ def main() -> None:
         raise SystemExit(f"targets: no finished run under {', '.join(map(str, args.runs))}")
     earlier = {row["run"]: row for path in args.earlier
                for row in json.loads(path.read_text())["per_run"]}
-    names = [r.path.name for r in runs]
-    if len(set(names)) < len(names):
-        twice = sorted({n for n in names if names.count(n) > 1})
+    twice = sorted(name for name, n in Counter(r.path.name for r in runs).items() if n > 1)
+    if twice:
         raise SystemExit(f"targets: runs {', '.join(twice)} are given more than once")
     by_method = defaultdict(list)
     per_run = []
