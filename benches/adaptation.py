@@ -52,6 +52,10 @@ OPTIONS = {
     "restore-absent": {"retrain_restore_absent_classes": True},
     # Their targets are the initial detector's probabilities on each batch instead of 0.
     "distill-absent": {"retrain_distill_absent_classes": True},
+    # Distilled only where the initial detector finds the class on some unannotated views
+    # of the house (at the loop's confidence): one view, or three.
+    "distill-found1": {"retrain_distill_absent_classes": True, "retrain_distill_min_frames": 1},
+    "distill-found3": {"retrain_distill_absent_classes": True, "retrain_distill_min_frames": 3},
     # The initial detector's pseudo-labels on unannotated views (one per annotated frame, at
     # most; boxes at 0.5 or more), among those where it sees a class the annotations miss.
     "pseudo1": {"retrain_pseudo_labels": 1.0},
@@ -219,6 +223,13 @@ def main() -> None:
                             "initial_map50_missed": (float(np.nanmean(np.nan_to_num(
                                 np.asarray(m0.ap50, np.float64)[missed]))) if missed
                                 else None),
+                            # Which classes the retrain distilled, when it did: how many,
+                            # and how many of them are held-out classes it missed.
+                            "distilled_classes": (None if det.distilled_classes is None
+                                                  else len(det.distilled_classes)),
+                            "distilled_missed": (None if det.distilled_classes is None else
+                                                 sum(names[c] in det.distilled_classes
+                                                     for c in missed)),
                             "retrain_s": round(seconds, 1)})
                         r = rows[-1]
                         print(f"house {house} frames {size} {option} alpha {alpha}: mAP50 "

@@ -7,7 +7,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import eal
 from eal.detector import Detector, DetectorConfig
@@ -139,3 +142,82 @@ def test_a_retrain_distils_the_missed_class_from_the_initial_network(tmp_path, m
     trained = load_network(read_weights(det_distilled.retrained_weights), ["a", "b"])
     torch.testing.assert_close(scores(teacher), scores(inference_network(first)))
     assert not torch.allclose(scores(teacher), scores(inference_network(trained)))
+
+
+def _detections(classes):
+    from eal.detections import Detections
+
+    n = len(classes)
+    return Detections(np.tile(np.array([[0, 0, 4, 4]], np.float32), (n, 1)),
+                      np.asarray(classes, np.int64), np.full(n, 0.5, np.float32))
+
+
+@settings(max_examples=60, deadline=None)
+@given(frames=st.lists(st.lists(st.integers(0, 5), max_size=6), max_size=8),
+       wanted=st.lists(st.integers(0, 5), max_size=6), min_frames=st.integers(1, 4))
+def test_classes_on_frames_counts_each_frame_once(frames, wanted, min_frames):
+    from eal.detector.pseudo_labels import classes_on_frames
+
+    # Plain reference: a class qualifies when enough frames have at least one box of it.
+    expected = sorted(c for c in set(wanted)
+                      if sum(c in frame for frame in frames) >= min_frames)
+    got = classes_on_frames([_detections(f) for f in frames], wanted, min_frames)
+    assert got == expected
+
+
+def test_distilling_the_found_classes_only_is_checked():
+    from eal.detector.pseudo_labels import classes_on_frames
+
+    with pytest.raises(eal.InputError, match="set retrain_distill_absent_classes too"):
+        DetectorConfig(retrain_distill_min_frames=2)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(eal.InputError, match="retrain_distill_min_frames must be"):
+            DetectorConfig(retrain_distill_absent_classes=True, retrain_distill_min_frames=bad)
+    with pytest.raises(eal.InputError, match="min_frames must be >= 1"):
+        classes_on_frames([], [0], 0)
+
+
+def test_a_retrain_distils_only_the_missed_classes_the_initial_detector_finds(tmp_path,
+                                                                              monkeypatch):
+    """A real retrain with ``retrain_distill_min_frames``: the initial detector's predictions
+    on the unannotated frames decide which missed classes are distilled (here: the real
+    search, then one that finds none), and the round's record says which."""
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    import eal.detector.model as model_module
+    from eal.detector import pseudo_labels
+
+    found_calls, criteria = [], []
+
+    def found(detector, initial, frames, classes, min_frames):
+        out = pseudo_labels.classes_found(detector, initial, frames, classes, min_frames)
+        found_calls.append((len(frames), list(classes), min_frames, out))
+        return out
+
+    real_train = model_module.train
+
+    def train_recording(**kwargs):
+        kwargs["callbacks"] = {**kwargs["callbacks"], "on_train_end": [
+            lambda trainer: criteria.append(trainer.model.criterion)]}
+        return real_train(**kwargs)
+
+    monkeypatch.setattr(model_module, "classes_found", found)
+    config = DetectorConfig(image_size=64, pretrain_epochs=1, retrain_epochs=1, batch=4,
+                            retrain_lr=0.05, retrain_warmup_epochs=0.0, conf=0.0,
+                            retrain_distill_absent_classes=True, retrain_distill_min_frames=2)
+    det = Detector(config, ["a", "b"], tmp_path / "work")
+    det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+    monkeypatch.setattr(model_module, "train", train_recording)
+    unlabelled = [np.full((32, 32, 3), 40 * k, np.uint8) for k in range(3)]
+    det.retrain(one_box_dataset(tmp_path / "ann1", 4, cls=0), "r1", unlabelled=unlabelled)
+    (frames, classes, min_frames, out), = found_calls
+    assert (frames, classes, min_frames) == (3, [1], 2)
+    # At confidence 0 the initial detector gives boxes on every frame: "b", which it was
+    # pretrained on, is found (a check that the search ran on real predictions).
+    assert out == [1] and det.distilled_classes == ["b"]
+    assert isinstance(criteria[-1], _DistilledAbsentClasses)
+    assert criteria[-1]._classes.tolist() == [1]
+
+    # No unannotated frame: nothing found, nothing distilled, ultralytics' own loss.
+    det.retrain(one_box_dataset(tmp_path / "ann2", 4, cls=0), "r2")
+    assert found_calls[-1][3] == [] and det.distilled_classes == []
+    assert not isinstance(criteria[-1], _DistilledAbsentClasses)

@@ -101,6 +101,11 @@ class DetectorConfig:
             forgetting for those classes: :class:`eal.detector.training.AbsentClasses`);
             each batch costs one more forward pass. Excludes
             ``retrain_ignore_absent_classes``. False: as in the paper.
+        retrain_distill_min_frames: with ``retrain_distill_absent_classes``, distil only the
+            absent classes that the initial detector predicts (at ``conf``) on at least this
+            many of the unannotated frames the retrain is offered (the buffer's others): the
+            classes it finds in the house, rather than every class the training frames miss,
+            most of which the house may not have. 0: every absent class.
         retrain_restore_absent_classes: after the retrain (and the interpolation), the
             head's per-class tensors of the classes that none of its training frames shows
             (annotated or rehearsed, the rule ``retrain_ignore_absent_classes`` uses) get back
@@ -142,6 +147,7 @@ class DetectorConfig:
     retrain_ignore_absent_classes: bool = False
     retrain_restore_absent_classes: bool = False
     retrain_distill_absent_classes: bool = False
+    retrain_distill_min_frames: int = 0
     retrain_pseudo_labels: float = 0.0
     retrain_pseudo_label_conf: float = 0.5
     batch: int = 16
@@ -177,6 +183,10 @@ class DetectorConfig:
              isinstance(self.retrain_restore_absent_classes, bool), "true or false"),
             ("retrain_distill_absent_classes",
              isinstance(self.retrain_distill_absent_classes, bool), "true or false"),
+            ("retrain_distill_min_frames",
+             isinstance(self.retrain_distill_min_frames, int)
+             and not isinstance(self.retrain_distill_min_frames, bool)
+             and self.retrain_distill_min_frames >= 0, "an integer >= 0"),
             ("retrain_pseudo_labels", 0.0 <= self.retrain_pseudo_labels <= 100.0,
              "in [0, 100]"),
             ("retrain_pseudo_label_conf", 0.0 < self.retrain_pseudo_label_conf < 1.0,
@@ -189,6 +199,9 @@ class DetectorConfig:
             # A class weight of 0 would cancel the distilled targets as well.
             raise InputError("detector: retrain_ignore_absent_classes and "
                              "retrain_distill_absent_classes exclude each other; set one")
+        if self.retrain_distill_min_frames and not self.retrain_distill_absent_classes:
+            raise InputError("detector: retrain_distill_min_frames chooses which absent "
+                             "classes are distilled; set retrain_distill_absent_classes too")
         if not _DEVICE.fullmatch(str(self.device)):
             raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
                              f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")

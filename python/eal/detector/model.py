@@ -17,7 +17,7 @@ from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
 from eal.detector.dataset import absent_classes
-from eal.detector.pseudo_labels import with_pseudo_labels
+from eal.detector.pseudo_labels import classes_found, with_pseudo_labels
 from eal.detector.training import AbsentClasses, train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
@@ -73,6 +73,8 @@ class Detector:
         self.weights: Path | None = None
         self.initial_weights: Path | None = None
         self.retrained_weights: Path | None = None
+        # The class names the last retrain distilled (None: it distilled none by option).
+        self.distilled_classes: list[str] | None = None
         self._pretraining_set: Callable[[Path], Path] | None = None
         self._pretraining_yaml: Path | None = None
         self.key: str | None = None
@@ -204,14 +206,22 @@ class Detector:
                 "distill" if cfg.retrain_distill_absent_classes else None)
         missing = (absent_classes(data_yaml, len(self.class_names))
                    if loss or cfg.retrain_restore_absent_classes else [])
+        acted_on = missing
+        if loss == "distill" and cfg.retrain_distill_min_frames and missing:
+            acted_on = classes_found(self, initial, unlabelled, missing,
+                                     cfg.retrain_distill_min_frames)
+        self.distilled_classes = (
+            [self.class_names[c] for c in acted_on] if loss == "distill" else None)
         retrained = self.train_from(initial, data_yaml, cfg.retrain_epochs, cfg.retrain_lr, tag,
                                      warmup_epochs=cfg.retrain_warmup_epochs,
                                      nominal_batch=cfg.retrain_nominal_batch,
                                      freeze=cfg.retrain_freeze,
-                                     absent=AbsentClasses(tuple(missing), loss) if loss else None)
+                                     absent=AbsentClasses(tuple(acted_on), loss) if loss else None)
         self.retrained_weights = retrained
         if missing and self.progress is not None:
-            self.progress(f"  {tag}: {absent_classes_note(missing, self.class_names, cfg)}")
+            self.progress(f"  {tag}: {absent_classes_note(missing, self.class_names, cfg)}"
+                          + (f" ({len(acted_on)} of them found in the house by the initial "
+                             f"detector, distilled)" if acted_on is not missing else ""))
         absent = missing if cfg.retrain_restore_absent_classes else []
         adapted = adapt(initial, retrained, cfg.retrain_interpolation,
                         class_rows(self._net) if absent else [], absent, self.class_names)

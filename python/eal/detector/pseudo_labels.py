@@ -9,6 +9,9 @@ more, all classes: a frame labelled with some classes only would teach "no objec
 the others), chosen among the frames where it sees a class the annotations miss, so that
 those classes stay in the training set with the house's own appearance. The frames are a
 sample seeded by the detector's seed and the number of annotated frames, as rehearsal's.
+
+The same predictions tell which of the classes the annotations miss the house has at all
+(:func:`classes_found`): ``retrain_distill_min_frames`` distils only those.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 
 __all__ = [
+    "classes_found",
+    "classes_on_frames",
     "confident_boxes",
     "predict_with",
     "pseudo_label_frames",
@@ -125,6 +130,46 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
                           f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "
                           f"no annotation shows)")
     return data
+
+
+def classes_on_frames(predictions: Sequence[Detections], classes: Sequence[int],
+                      min_frames: int) -> list[int]:
+    """The ``classes`` that at least ``min_frames`` of ``predictions`` hold a box of (a frame
+    counts once however many boxes of the class it has), in increasing order.
+
+    Args:
+        predictions: one per frame (their boxes already at the wanted confidence).
+        classes: class indices to look for.
+        min_frames: how many frames a class needs, >= 1.
+
+    Raises:
+        InputError: ``min_frames`` below 1.
+    """
+    if min_frames < 1:
+        raise InputError(f"classes on frames: min_frames must be >= 1, got {min_frames}")
+    wanted = sorted(set(int(c) for c in classes))
+    frames = dict.fromkeys(wanted, 0)
+    for p in predictions:
+        for c in set(np.asarray(p.classes, np.int64).tolist()) & frames.keys():
+            frames[c] += 1
+    return [c for c in wanted if frames[c] >= min_frames]
+
+
+def classes_found(detector, initial, frames: Sequence[np.ndarray], classes: Sequence[int],
+                  min_frames: int) -> list[int]:
+    """Which of ``classes`` the initial detector finds in the house: those it predicts, at
+    the detector's confidence ``conf``, on at least ``min_frames`` of ``frames``
+    (:func:`classes_on_frames`); none when there are no frames.
+
+    Args:
+        detector: the :class:`eal.detector.Detector` being retrained (left as it is).
+        initial: its initial weights, read (:func:`eal.detector.weights.read_weights`).
+        frames: uint8 ``(H, W, 3)`` RGB frames of the house no annotation labels.
+    """
+    if not len(frames) or not len(classes):
+        return []
+    predictions = predict_with(detector, initial, frames, detector.config.conf)
+    return classes_on_frames(predictions, classes, min_frames)
 
 
 def predict_with(detector, weights, frames: Sequence[np.ndarray],

@@ -237,6 +237,8 @@ def save_round_weights(run_dir: RunDir, r: int, detector, detector_config,
             "ignore_absent_classes": cfg.retrain_ignore_absent_classes,
             "restore_absent_classes": cfg.retrain_restore_absent_classes,
             "distill_absent_classes": cfg.retrain_distill_absent_classes,
+            "distill_min_frames": cfg.retrain_distill_min_frames,
+            "distilled_classes": getattr(detector, "distilled_classes", None),
             "pseudo_label_ratio": cfg.retrain_pseudo_labels,
             "pseudo_label_conf": cfg.retrain_pseudo_label_conf},
     })
