@@ -82,6 +82,43 @@ def test_distilled_targets_replace_the_zeros_of_the_absent_classes_only():
         assert g[2].item() == pytest.approx(p[2].item(), rel=1e-5, abs=1e-9)
 
 
+def test_background_only_distillation_keeps_the_zeros_at_labelled_objects():
+    """With background_only the teacher's probabilities become the targets only where the
+    assigner gives no object; at an object's anchors the absent class keeps its 0."""
+    from ultralytics.utils.loss import v8DetectionLoss
+
+    net, batch = _net_and_batch()
+    with torch.no_grad():
+        own = net(batch["img"])["scores"].detach()
+    seen = {}
+    for background_only in (False, True):
+        criterion = v8DetectionLoss(net)
+        plain_bce = criterion.bce
+
+        def recording_bce(logits, targets, key=background_only, plain=plain_bce):
+            seen[key] = targets.detach().clone()
+            return plain(logits, targets)
+
+        criterion.bce = recording_bce  # wrapped in turn by the distilled loss
+        sure = _Teacher(torch.full_like(own, 3.0))  # sigmoid(3): 0.953 everywhere
+        _cls_bias_grads(net, batch, _DistilledAbsentClasses(criterion, sure, [1],
+                                                            background_only))
+    everywhere, background = seen[False], seen[True]
+    objects = everywhere[..., 0] > 0  # the anchors assigned to the labelled class-0 boxes
+    assert objects.any() and (~objects).any()
+    p = torch.sigmoid(torch.tensor(3.0))
+    torch.testing.assert_close(everywhere[..., 1], torch.full_like(everywhere[..., 1], p))
+    assert (background[..., 1][objects] == 0).all()
+    torch.testing.assert_close(background[..., 1][~objects],
+                               torch.full_like(background[..., 1][~objects], p))
+    # The other classes' targets are the plain ones in both.
+    torch.testing.assert_close(background[..., [0, 2]], everywhere[..., [0, 2]])
+    with pytest.raises(eal.InputError, match="'distill' loss only"):
+        AbsentClasses((1,), "ignore", background_only=True)
+    with pytest.raises(eal.InputError, match="set retrain_distill_absent_classes too"):
+        DetectorConfig(retrain_distill_background_only=True)
+
+
 def test_the_two_absent_class_losses_exclude_each_other():
     with pytest.raises(eal.InputError, match="exclude each other"):
         DetectorConfig(retrain_ignore_absent_classes=True, retrain_distill_absent_classes=True)

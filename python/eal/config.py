@@ -146,6 +146,8 @@ ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolatio
                                               ("detector",
                                                "retrain_distill_absent_classes"): False,
                                               ("detector", "retrain_distill_min_frames"): 0,
+                                              ("detector",
+                                               "retrain_distill_background_only"): False,
                                               ("detector", "retrain_pseudo_labels"): 0.0,
                                               ("detector",
                                                "retrain_pseudo_label_conf"): 0.5,

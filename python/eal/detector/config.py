@@ -106,6 +106,10 @@ class DetectorConfig:
             many of the unannotated frames the retrain is offered (the buffer's others): the
             classes it finds in the house, rather than every class the training frames miss,
             most of which the house may not have. 0: every absent class.
+        retrain_distill_background_only: with ``retrain_distill_absent_classes``, the initial
+            detector's probabilities are the targets only away from the annotated objects
+            (at the anchors the loss assigns none to); at an annotated object the target of 0
+            stays, since the annotation says what the object is. False: everywhere.
         retrain_restore_absent_classes: after the retrain (and the interpolation), the
             head's per-class tensors of the classes that none of its training frames shows
             (annotated or rehearsed, the rule ``retrain_ignore_absent_classes`` uses) get back
@@ -148,6 +152,7 @@ class DetectorConfig:
     retrain_restore_absent_classes: bool = False
     retrain_distill_absent_classes: bool = False
     retrain_distill_min_frames: int = 0
+    retrain_distill_background_only: bool = False
     retrain_pseudo_labels: float = 0.0
     retrain_pseudo_label_conf: float = 0.5
     batch: int = 16
@@ -187,6 +192,8 @@ class DetectorConfig:
              isinstance(self.retrain_distill_min_frames, int)
              and not isinstance(self.retrain_distill_min_frames, bool)
              and self.retrain_distill_min_frames >= 0, "an integer >= 0"),
+            ("retrain_distill_background_only",
+             isinstance(self.retrain_distill_background_only, bool), "true or false"),
             ("retrain_pseudo_labels", 0.0 <= self.retrain_pseudo_labels <= 100.0,
              "in [0, 100]"),
             ("retrain_pseudo_label_conf", 0.0 < self.retrain_pseudo_label_conf < 1.0,
@@ -199,9 +206,10 @@ class DetectorConfig:
             # A class weight of 0 would cancel the distilled targets as well.
             raise InputError("detector: retrain_ignore_absent_classes and "
                              "retrain_distill_absent_classes exclude each other; set one")
-        if self.retrain_distill_min_frames and not self.retrain_distill_absent_classes:
-            raise InputError("detector: retrain_distill_min_frames chooses which absent "
-                             "classes are distilled; set retrain_distill_absent_classes too")
+        for name in ("retrain_distill_min_frames", "retrain_distill_background_only"):
+            if getattr(self, name) and not self.retrain_distill_absent_classes:
+                raise InputError(f"detector: {name} says how the absent classes are "
+                                 f"distilled; set retrain_distill_absent_classes too")
         if not _DEVICE.fullmatch(str(self.device)):
             raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
                              f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")

@@ -216,7 +216,9 @@ class Detector:
                                      warmup_epochs=cfg.retrain_warmup_epochs,
                                      nominal_batch=cfg.retrain_nominal_batch,
                                      freeze=cfg.retrain_freeze,
-                                     absent=AbsentClasses(tuple(acted_on), loss) if loss else None)
+                                     absent=AbsentClasses(
+                                         tuple(acted_on), loss,
+                                         cfg.retrain_distill_background_only) if loss else None)
         self.retrained_weights = retrained
         if missing and self.progress is not None:
             self.progress(f"  {tag}: {absent_classes_note(missing, self.class_names, cfg)}"

@@ -51,15 +51,22 @@ class AbsentClasses:
             ``"distill"``: their targets are the start network's probabilities on the same
             augmented batch instead of 0 (learning without forgetting, for these classes
             only), so that the shared layers keep how the start network answered for them.
+        background_only: with ``"distill"``, the start network's probabilities replace the
+            zeros only at the anchors the loss assigns no labelled object to; at a labelled
+            object's anchors the 0 stays, for it is a label there (the object is of a class
+            the frames show), not a missing one.
     """
 
     classes: tuple[int, ...]
     loss: str
+    background_only: bool = False
 
     def __post_init__(self) -> None:
         if self.loss not in ("ignore", "distill"):
             raise InputError(f"training: absent classes' loss must be 'ignore' or 'distill', "
                              f"got {self.loss!r}")
+        if self.background_only and self.loss != "distill":
+            raise InputError("training: background_only applies to the 'distill' loss only")
 
 
 class _DistilledAbsentClasses:
@@ -67,20 +74,29 @@ class _DistilledAbsentClasses:
     classes. ultralytics computes the classification loss as ``bce(logits, targets)`` over
     ``(batch, anchors, classes)``, normalised by the sum of the assigned targets; the
     teacher's sigmoid outputs replace the targets of ``classes`` inside that call, so they
-    carry the normalisation of the zeros they replace. Every other attribute is the loss's."""
+    carry the normalisation of the zeros they replace. With ``background_only`` they replace
+    them only at the anchors whose targets are all 0 (those the assigner gives no labelled
+    object: an assigned anchor's target is positive for its object's class). Every other
+    attribute is the loss's."""
 
-    def __init__(self, criterion, teacher, classes: Sequence[int]) -> None:
+    def __init__(self, criterion, teacher, classes: Sequence[int],
+                 background_only: bool = False) -> None:
         import torch
 
         self._criterion = criterion
         self._teacher = teacher
         self._classes = torch.as_tensor(list(classes), dtype=torch.long)
+        self._background_only = background_only
         self._soft = None
         plain_bce = criterion.bce
 
         def soft_bce(logits, targets):
+            soft = self._soft.to(targets.dtype)
+            if self._background_only:
+                background = targets.amax(dim=-1, keepdim=True) <= 0  # (B, anchors, 1)
+                soft = soft * background
             targets = targets.clone()
-            targets[..., self._classes] = self._soft.to(targets.dtype)
+            targets[..., self._classes] = soft
             return plain_bce(logits, targets)
 
         criterion.bce = soft_bce
@@ -222,7 +238,8 @@ def _trainer_class():
                 for p in teacher.parameters():
                     p.requires_grad_(False)
                 return _DistilledAbsentClasses(plain_criterion(), inference_network(teacher),
-                                               self.eal_absent.classes)
+                                               self.eal_absent.classes,
+                                               self.eal_absent.background_only)
 
             net.init_criterion = init_criterion
 
