@@ -59,6 +59,10 @@ OPTIONS = {
     # Distilled away from the annotated objects only (their anchors keep the label's 0).
     "distill-background": {"retrain_distill_absent_classes": True,
                            "retrain_distill_background_only": True},
+    # Both: the found classes only, away from the annotated objects.
+    "distill-found3-background": {"retrain_distill_absent_classes": True,
+                                  "retrain_distill_min_frames": 3,
+                                  "retrain_distill_background_only": True},
     # The initial detector's pseudo-labels on unannotated views (one per annotated frame, at
     # most; boxes at 0.5 or more), among those where it sees a class the annotations miss.
     "pseudo1": {"retrain_pseudo_labels": 1.0},
