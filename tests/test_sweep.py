@@ -4,6 +4,7 @@ Ray executor on a local Ray instance, each with two tiny real runs."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -163,6 +164,13 @@ def test_shipped_sweep_files_expand():
         assert len(expand(load_sweep(path))) in (45, 36), path.name
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
+    # Distillation at its own alpha: the same runs, one setting changed.
+    at_half = expand(load_sweep(configs / "sweep-cpu-adapt-distill-alpha05.toml"))
+    assert ([name.rsplit("-", 1)[0] for name, _ in at_half]
+            == [name.rsplit("-", 1)[0] for name, _ in distilled])  # all but the settings' hash
+    for (_, half), (_, quarter) in zip(at_half, distilled, strict=True):
+        assert half.detector.retrain_interpolation == 0.5
+        assert replace(half.detector, retrain_interpolation=0.25) == quarter.detector
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
