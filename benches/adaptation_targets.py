@@ -9,8 +9,9 @@ run's gain; and P(Oracle > Random) with its interval.
 Each RUNS is a folder of run folders (``eal sweep --out``) or a report's ``runs.csv``,
 pooled: the classes a run's annotations show are read from its ``annotations/labels``;
 everything else from ``metrics.json``. The JSON keeps each run's row (``per_run``: missed
-classes, gain, what the missed classes lose), so that later runs can be pooled with these
-without their folders: a run read from a ``runs.csv`` (its mAP50 by round) takes its
+held-out classes, classes no annotation shows among all, gain, what the missed classes
+lose), so that later runs can be pooled with these without their folders: a run read from
+a ``runs.csv`` (its mAP50 by round) takes its
 per-class row from the ``--earlier`` result that holds it, by run name.
 """
 
@@ -66,6 +67,9 @@ def main() -> None:
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
                         "seed": r.seed, "held_out_classes": evaluated,
                         "missed_classes": len(missed),
+                        # Of all the detector's classes, held out or not, those no annotation
+                        # shows: what the absent-class options act on.
+                        "absent_classes": int(np.sum(shown == 0)),
                         "gain": r.metric(-1, "map50") - r.metric(0, "map50"),
                         "missed_class_loss": loss,
                         "shown_class_gain": (float(np.mean(change[shown_classes]))

@@ -362,6 +362,7 @@ def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monke
     rows = {row["house"]: row for row in result["per_run"]}
     assert rows[1000]["missed_classes"] == 1 and rows[1001]["missed_classes"] == 0
     assert rows[1000]["held_out_classes"] == 3
+    assert rows[1000]["absent_classes"] == 1 and rows[1001]["absent_classes"] == 0
     assert rows[1000]["missed_class_loss"] == pytest.approx(-0.4)
     assert rows[1001]["missed_class_loss"] is None
     assert rows[1001]["gain"] == pytest.approx(0.8 - np.mean([0.5, 0.5, 0.6]))
