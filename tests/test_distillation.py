@@ -258,3 +258,28 @@ def test_a_retrain_distils_only_the_missed_classes_the_initial_detector_finds(tm
     det.retrain(one_box_dataset(tmp_path / "ann2", 4, cls=0), "r2")
     assert found_calls[-1][3] == [] and det.distilled_classes == []
     assert not isinstance(criteria[-1], _DistilledAbsentClasses)
+
+
+def test_the_absent_class_loss_follows_the_options(tmp_path):
+    from eal.detector.adaptation import absent_class_loss
+
+    data = one_box_dataset(tmp_path / "ann", 2, cls=0)  # classes a, b: "b" is absent
+    asked = []
+
+    def find(classes):
+        asked.append(list(classes))
+        return []
+
+    def plan(**options):
+        return absent_class_loss(DetectorConfig(**options), 2, data, find)
+
+    assert plan() == ([], None)
+    assert plan(retrain_restore_absent_classes=True) == ([1], None)
+    assert plan(retrain_ignore_absent_classes=True) == ([1], AbsentClasses((1,), "ignore"))
+    assert plan(retrain_distill_absent_classes=True,
+                retrain_distill_background_only=True) == (
+        [1], AbsentClasses((1,), "distill", background_only=True))
+    assert not asked  # the initial detector is asked only when the option narrows
+    assert plan(retrain_distill_absent_classes=True, retrain_distill_min_frames=2) == (
+        [1], AbsentClasses((), "distill"))
+    assert asked == [[1]]

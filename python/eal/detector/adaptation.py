@@ -22,21 +22,62 @@ those classes, left out or distilled from the initial detector, is
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 from eal.errors import InputError
 
-__all__ = ["absent_classes_note", "adapt", "check_alpha", "class_rows", "interpolate",
-           "restore_classes"]
+__all__ = ["absent_class_loss", "absent_classes_note", "adapt", "check_alpha", "class_rows",
+           "interpolate", "restore_classes"]
 
 
-def absent_classes_note(absent: list[int], class_names: list[str], config) -> str:
+def absent_class_loss(config, class_count: int, data_yaml: Path,
+                      find: Callable[[list[int]], list[int]]) -> tuple[list[int], Any]:
+    """The classes no frame of a retrain's dataset shows, and what its loss does with them.
+
+    One rule for every option: a class is absent when no frame the retrain trains on (the
+    annotations and any rehearsal or pseudo-labelled frames) shows it.
+
+    Args:
+        config: the detector's :class:`eal.detector.DetectorConfig`.
+        class_count: the detector's number of classes.
+        data_yaml: the retrain's dataset.
+        find: ``find(classes)``: those of ``classes`` the initial detector finds in the house
+            (:func:`eal.detector.pseudo_labels.classes_found`); asked only when
+            ``retrain_distill_min_frames`` narrows the distillation.
+
+    Returns:
+        ``(absent, loss)``: the absent class indices (increasing; empty when no option acts
+        on them) and the :class:`eal.detector.training.AbsentClasses` of the loss, or None
+        for ultralytics' own loss.
+    """
+    from eal.detector.dataset import absent_classes
+    from eal.detector.training import AbsentClasses
+
+    kind = ("ignore" if config.retrain_ignore_absent_classes else
+            "distill" if config.retrain_distill_absent_classes else None)
+    if not kind and not config.retrain_restore_absent_classes:
+        return [], None
+    absent = absent_classes(data_yaml, class_count)
+    acted_on = absent
+    if kind == "distill" and config.retrain_distill_min_frames and absent:
+        acted_on = find(absent)
+    loss = (AbsentClasses(tuple(acted_on), kind, config.retrain_distill_background_only)
+            if kind else None)
+    return absent, loss
+
+
+def absent_classes_note(absent: list[int], class_names: list[str], config,
+                        distilled: int | None = None) -> str:
     """The progress line of a retrain whose training frames show none of the classes
-    ``absent``: how many, and what the detector ``config``'s options do with them."""
+    ``absent``: how many, and what the detector ``config``'s options do with them
+    (``distilled``: how many of them the loss distils, when not all)."""
     done = [what for what, on in (
         ("left out of the loss", config.retrain_ignore_absent_classes),
-        ("the initial detector's probabilities as targets",
+        ("the initial detector's probabilities as targets" + (
+            "" if distilled is None else
+            f" for the {distilled} of them it finds in the house"),
          config.retrain_distill_absent_classes),
         ("initial head rows kept", config.retrain_restore_absent_classes)) if on]
     return (f"{len(absent)} of {len(class_names)} classes no training frame shows: "

@@ -12,11 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections
-from eal.detector.adaptation import absent_classes_note, adapt, class_rows
+from eal.detector.adaptation import absent_class_loss, absent_classes_note, adapt, class_rows
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
-from eal.detector.dataset import absent_classes
 from eal.detector.pseudo_labels import classes_found, with_pseudo_labels
 from eal.detector.training import AbsentClasses, train
 from eal.detector.ultralytics_glue import (
@@ -200,30 +199,20 @@ class Detector:
             data_yaml = self._with_rehearsal(annotations, tag)
         if cfg.retrain_pseudo_labels > 0:
             data_yaml = with_pseudo_labels(self, data_yaml, annotations, unlabelled, tag, initial)
-        # One rule for both options: a class is absent when no frame the retrain trains on
-        # (the annotations and any rehearsal or pseudo-labelled frames) shows it.
-        loss = ("ignore" if cfg.retrain_ignore_absent_classes else
-                "distill" if cfg.retrain_distill_absent_classes else None)
-        missing = (absent_classes(data_yaml, len(self.class_names))
-                   if loss or cfg.retrain_restore_absent_classes else [])
-        acted_on = missing
-        if loss == "distill" and cfg.retrain_distill_min_frames and missing:
-            acted_on = classes_found(self, initial, unlabelled, missing,
-                                     cfg.retrain_distill_min_frames)
-        self.distilled_classes = (
-            [self.class_names[c] for c in acted_on] if loss == "distill" else None)
+        missing, loss = absent_class_loss(cfg, len(self.class_names), data_yaml, lambda c: (
+            classes_found(self, initial, unlabelled, c, cfg.retrain_distill_min_frames)))
+        distilled = loss.classes if loss is not None and loss.loss == "distill" else None
+        self.distilled_classes = (None if distilled is None else
+                                  [self.class_names[c] for c in distilled])
         retrained = self.train_from(initial, data_yaml, cfg.retrain_epochs, cfg.retrain_lr, tag,
                                      warmup_epochs=cfg.retrain_warmup_epochs,
                                      nominal_batch=cfg.retrain_nominal_batch,
-                                     freeze=cfg.retrain_freeze,
-                                     absent=AbsentClasses(
-                                         tuple(acted_on), loss,
-                                         cfg.retrain_distill_background_only) if loss else None)
+                                     freeze=cfg.retrain_freeze, absent=loss)
         self.retrained_weights = retrained
         if missing and self.progress is not None:
-            self.progress(f"  {tag}: {absent_classes_note(missing, self.class_names, cfg)}"
-                          + (f" ({len(acted_on)} of them found in the house by the initial "
-                             f"detector, distilled)" if acted_on is not missing else ""))
+            self.progress(f"  {tag}: " + absent_classes_note(
+                missing, self.class_names, cfg,
+                len(distilled) if cfg.retrain_distill_min_frames else None))
         absent = missing if cfg.retrain_restore_absent_classes else []
         adapted = adapt(initial, retrained, cfg.retrain_interpolation,
                         class_rows(self._net) if absent else [], absent, self.class_names)
