@@ -24,16 +24,20 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from eal.errors import InputError
+
+if TYPE_CHECKING:
+    from eal.detector.training import AbsentClasses
 
 __all__ = ["absent_class_loss", "absent_classes_note", "adapt", "check_alpha", "class_rows",
            "interpolate", "restore_classes"]
 
 
 def absent_class_loss(config, class_count: int, data_yaml: Path,
-                      find: Callable[[list[int]], list[int]]) -> tuple[list[int], Any]:
+                      find: Callable[[list[int]], list[int]]
+                      ) -> tuple[list[int], AbsentClasses | None]:
     """The classes no frame of a retrain's dataset shows, and what its loss does with them.
 
     One rule for every option: a class is absent when no frame the retrain trains on (the
