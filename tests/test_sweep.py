@@ -171,6 +171,16 @@ def test_shipped_sweep_files_expand():
     for (_, half), (_, quarter) in zip(at_half, distilled, strict=True):
         assert half.detector.retrain_interpolation == 0.5
         assert replace(half.detector, retrain_interpolation=0.25) == quarter.detector
+    # Distillation away from the annotated objects: the plain retrain's runs at its alpha
+    # (sweep-cpu-adapt.toml), the loss the one change.
+    background = expand(load_sweep(configs / "sweep-cpu-adapt-distill-background.toml"))
+    plain = expand(load_sweep(configs / "sweep-cpu-adapt.toml"))
+    assert ([name.rsplit("-", 1)[0] for name, _ in background]
+            == [name.rsplit("-", 1)[0] for name, _ in plain])
+    for (_, kept), (_, learnt) in zip(background, plain, strict=True):
+        assert kept.detector.retrain_distill_background_only
+        assert replace(kept.detector, retrain_distill_absent_classes=False,
+                       retrain_distill_background_only=False) == learnt.detector
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
