@@ -130,6 +130,18 @@ def test_the_sweeps_clock_weighs_resumed_runs_by_their_rounds_left(tmp_path, swe
     assert lines == ["sweep: 1/3 done (resumed), 0:02:30 elapsed, about 0:20:00 left"]
 
 
+def _assert_same_runs_but(path, base, **detector):
+    """The sweep file ``path`` runs ``base``'s runs, in order, whose detectors differ from
+    ``base``'s in the ``detector`` settings given (set to those values) and in no other."""
+    runs, base_runs = expand(load_sweep(path)), expand(load_sweep(base))
+    assert ([name.rsplit("-", 1)[0] for name, _ in runs]
+            == [name.rsplit("-", 1)[0] for name, _ in base_runs])  # all but the settings' hash
+    for (_, cfg), (_, ref) in zip(runs, base_runs, strict=True):
+        assert {k: getattr(cfg.detector, k) for k in detector} == detector
+        assert replace(cfg.detector, **{k: getattr(ref.detector, k) for k in detector}) \
+            == ref.detector
+
+
 def test_shipped_sweep_files_expand():
     from pathlib import Path
 
@@ -165,22 +177,14 @@ def test_shipped_sweep_files_expand():
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
-    at_half = expand(load_sweep(configs / "sweep-cpu-adapt-distill-alpha05.toml"))
-    assert ([name.rsplit("-", 1)[0] for name, _ in at_half]
-            == [name.rsplit("-", 1)[0] for name, _ in distilled])  # all but the settings' hash
-    for (_, half), (_, quarter) in zip(at_half, distilled, strict=True):
-        assert half.detector.retrain_interpolation == 0.5
-        assert replace(half.detector, retrain_interpolation=0.25) == quarter.detector
+    _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-alpha05.toml",
+                          configs / "sweep-cpu-adapt-distill.toml", retrain_interpolation=0.5)
     # Distillation away from the annotated objects: the plain retrain's runs at its alpha
     # (sweep-cpu-adapt.toml), the loss the one change.
-    background = expand(load_sweep(configs / "sweep-cpu-adapt-distill-background.toml"))
-    plain = expand(load_sweep(configs / "sweep-cpu-adapt.toml"))
-    assert ([name.rsplit("-", 1)[0] for name, _ in background]
-            == [name.rsplit("-", 1)[0] for name, _ in plain])
-    for (_, kept), (_, learnt) in zip(background, plain, strict=True):
-        assert kept.detector.retrain_distill_background_only
-        assert replace(kept.detector, retrain_distill_absent_classes=False,
-                       retrain_distill_background_only=False) == learnt.detector
+    _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background.toml",
+                          configs / "sweep-cpu-adapt.toml",
+                          retrain_distill_absent_classes=True,
+                          retrain_distill_background_only=True)
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
