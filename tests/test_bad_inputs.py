@@ -172,6 +172,8 @@ CLI = [
     (["sweep", "--config", "/no/sweep.toml", "--out", "x"], "/no/sweep.toml"),
     (["report", "/no/folder"], "/no/folder"),
     (["sweep", "--config", SWEEP_CPU, "--out", "never", "--seeds", "9"], "[9]"),
+    (["sweep", "--config", SWEEP_CPU, "--out", "never", "--only-houses", "1003"],
+     "--only-houses must be some of the file's houses [1000, 1001, 1002], got [1003]"),
     (["diagnose", "/no/folder"], "/no/folder"),
     (["repeat", "/no/folder", "."], "/no/folder"),
     (["repeat", ".", ".", "--repetitions", "0"], "--repetitions"),

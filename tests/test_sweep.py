@@ -158,15 +158,24 @@ def test_shipped_sweep_files_expand():
     assert [cfg.score for _, cfg in scores[:5]] == ["discrepancy", "count", "entropy",
                                                    "random", "oracle"]
     assert blocks == sorted(blocks, key=lambda b: (b[0], [1000, 1001, 1002].index(b[1])))
-    # Run in parts, a seed at a time: each part is the file's runs of those seeds.
-    from eal.experiments.sweep import some_seeds
+    # Run in parts, a seed or a house at a time: each part is the file's runs of those
+    # seeds and houses, named as in the whole sweep.
+    from eal.experiments.sweep import sweep_part
 
-    part = expand(some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), [2, 1]))
+    whole = load_sweep(configs / "sweep-cpu-agents.toml")
+    part = expand(sweep_part(whole, seeds=[2, 1]))
     assert [cfg.seed for _, cfg in part] == [1] * 12 + [2] * 12
     assert {name for name, _ in part} <= {name for name, _ in agents}
+    one_house = expand(sweep_part(whole, seeds=[1], houses=[1002, 1001]))
+    assert [(cfg.seed, cfg.house) for _, cfg in one_house] == [(1, 1001)] * 4 + [(1, 1002)] * 4
+    assert one_house == [(n, c) for n, c in agents if c.seed == 1 and c.house != 1000]
+    assert sweep_part(whole) == whole
     for seeds in ([3], [], [0, 7]):
-        with pytest.raises(eal.InputError, match="some of the file's seeds"):
-            some_seeds(load_sweep(configs / "sweep-cpu-agents.toml"), seeds)
+        with pytest.raises(eal.InputError, match="--seeds must be some of the file's seeds"):
+            sweep_part(whole, seeds=seeds)
+    for houses in ([1003], []):
+        with pytest.raises(eal.InputError, match="--only-houses must be some of the file's"):
+            sweep_part(whole, houses=houses)
     assert len(expand(load_sweep(configs / "sweep-paper-scores.toml", "paper"))) == 1500
     assert len(expand(load_sweep(configs / "sweep-paper-agents.toml", "paper"))) == 400
     small = expand(load_sweep(configs / "sweep-paper-small.toml", "paper"))

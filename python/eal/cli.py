@@ -174,11 +174,10 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from eal.experiments.sweep import load_sweep, run_sweep, some_seeds
+    from eal.experiments.sweep import load_sweep, run_sweep, sweep_part
 
-    spec = load_sweep(args.config, args.preset)
-    if args.seeds is not None:
-        spec = some_seeds(spec, args.seeds)
+    spec = sweep_part(load_sweep(args.config, args.preset), seeds=args.seeds,
+                      houses=args.only_houses)
     if args.houses is not None:  # a ProcTHOR file for every run: the thor backend
         from dataclasses import replace
 
@@ -317,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
     w.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="run only these of the file's seeds (a long sweep in parts)")
+    w.add_argument("--only-houses", type=int, nargs="+", default=None, metavar="HOUSE",
+                   help="run only these of the file's houses (a seed in parts)")
     w.set_defaults(handler=_sweep)
     r = sub.add_parser("report", help="IQM curves, Table I and probabilities of improvement "
                                       "of every finished run under DIR (several: pooled)")

@@ -29,7 +29,7 @@ from eal.errors import InputError
 from eal.files import read_json
 from eal.run_dir import RunDir
 
-__all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "some_seeds"]
+__all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "sweep_part"]
 
 _AXES = ("scores", "agents", "houses", "seeds", "models")
 
@@ -78,16 +78,24 @@ def load_sweep(path: str | Path, preset: str = "quick") -> SweepSpec:
     )
 
 
-def some_seeds(spec: SweepSpec, seeds: list[int] | tuple[int, ...]) -> SweepSpec:
-    """``spec`` cut to some of its seeds (in the file's order), the other axes whole: a sweep
-    too long for one sitting runs a seed at a time, each part's runs kept by its report's
-    ``runs.csv`` and pooled later (``eal report A/runs.csv B``). A seed the file does not
-    list is an error: the part would not be a part of this sweep."""
-    unknown = [s for s in seeds if s not in spec.seeds]
-    if not seeds or unknown:
-        raise InputError(f"sweep: --seeds must be some of the file's seeds {list(spec.seeds)}, "
-                         f"got {list(seeds)}")
-    return replace(spec, seeds=tuple(s for s in spec.seeds if s in seeds))
+def sweep_part(spec: SweepSpec, *, seeds: list[int] | tuple[int, ...] | None = None,
+               houses: list[int] | tuple[int, ...] | None = None) -> SweepSpec:
+    """``spec`` cut to some of its seeds and/or houses (each kept in the file's order), the
+    other axes whole: a sweep too long for one sitting runs a seed, or a house, at a time,
+    each part's runs named as in the whole sweep (a run's folder name depends on its own
+    configuration only), kept by its report's ``runs.csv`` and pooled later (``eal report
+    A/runs.csv B``). ``None`` keeps an axis whole; a value the file does not list, or an
+    empty list, is an error: the part would not be a part of this sweep."""
+    for axis, option, values in (("seeds", "--seeds", seeds),
+                                 ("houses", "--only-houses", houses)):
+        if values is None:
+            continue
+        listed = getattr(spec, axis)
+        if not values or any(v not in listed for v in values):
+            raise InputError(f"sweep: {option} must be some of the file's {axis} "
+                             f"{list(listed)}, got {list(values)}")
+        spec = replace(spec, **{axis: tuple(v for v in listed if v in values)})
+    return spec
 
 
 def config_hash(config: RunConfig) -> str:
