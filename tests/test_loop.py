@@ -215,6 +215,10 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
     card = json.loads((out / "weights" / "round_02.json").read_text())
     assert card["adaptation"]["interpolation_alpha"] == 1.0 and card["annotated_frames"] == 4
     assert card["retrained_weights"] is None  # alpha 1: the retrained weights are the adapted
+    import torch
+
+    assert card["machine"]["torch_threads"] == torch.get_num_threads()
+    assert card["machine"]["device"] == "cpu"
     saved = json.loads((out / "config.json").read_text())
     assert saved["score"] == "entropy" and saved["detector"]["image_size"] == 160
     with pytest.raises(SystemExit) as refused:  # argparse: not one of the agents
