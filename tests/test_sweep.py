@@ -194,6 +194,14 @@ def test_shipped_sweep_files_expand():
                           configs / "sweep-cpu-adapt.toml",
                           retrain_distill_absent_classes=True,
                           retrain_distill_background_only=True)
+    _assert_same_runs_but(configs / "sweep-cpu-agents-adapt-distill-background.toml",
+                          configs / "sweep-cpu-agents-adapt.toml",
+                          retrain_distill_absent_classes=True,
+                          retrain_distill_background_only=True)
+    background = {n for n, _ in expand(load_sweep(
+        configs / "sweep-cpu-adapt-distill-background.toml"))}
+    assert len(background & {n for n, _ in expand(load_sweep(
+        configs / "sweep-cpu-agents-adapt-distill-background.toml"))}) == 9
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
