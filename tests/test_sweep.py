@@ -189,23 +189,17 @@ def test_shipped_sweep_files_expand():
     _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-alpha05.toml",
                           configs / "sweep-cpu-adapt-distill.toml", retrain_interpolation=0.5)
     # Distillation away from the annotated objects: the plain retrain's runs at its alpha
-    # (sweep-cpu-adapt.toml), the loss the one change.
-    _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background.toml",
-                          configs / "sweep-cpu-adapt.toml",
-                          retrain_distill_absent_classes=True,
-                          retrain_distill_background_only=True)
-    _assert_same_runs_but(configs / "sweep-cpu-agents-adapt-distill-background.toml",
-                          configs / "sweep-cpu-agents-adapt.toml",
-                          retrain_distill_absent_classes=True,
-                          retrain_distill_background_only=True)
-    background = {n for n, _ in expand(load_sweep(
-        configs / "sweep-cpu-adapt-distill-background.toml"))}
-    assert len(background & {n for n, _ in expand(load_sweep(
-        configs / "sweep-cpu-agents-adapt-distill-background.toml"))}) == 9
+    # (sweep-cpu-adapt.toml and its Figure 5 twin), the loss the one change.
+    for figure in ("", "agents-"):
+        _assert_same_runs_but(configs / f"sweep-cpu-{figure}adapt-distill-background.toml",
+                              configs / f"sweep-cpu-{figure}adapt.toml",
+                              retrain_distill_absent_classes=True,
+                              retrain_distill_background_only=True)
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
-                                      ("adapt-alpha025", 0.25, False)):
+                                      ("adapt-alpha025", 0.25, False),
+                                      ("adapt-distill-background", 0.35, False)):
         fig3 = expand(load_sweep(configs / f"sweep-cpu-{tag}.toml"))
         fig5 = expand(load_sweep(configs / f"sweep-cpu-agents-{tag}.toml"))
         assert len(fig3) == 45 and len(fig5) == 36
