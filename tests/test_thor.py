@@ -268,8 +268,8 @@ def test_eal_run_env_thor_end_to_end_and_resume(tmp_path):
     houses = _houses(tmp_path, 3)
     (tmp_path / "run.toml").write_text(RUN_TOML)
     out = tmp_path / "run"
-    done = _eal(["run", "--houses", str(houses), "--config", str(tmp_path / "run.toml"),
-                 "--out", str(out)], tmp_path)
+    done = _eal(["run", "--procthor-houses", str(houses), "--config",
+                 str(tmp_path / "run.toml"), "--out", str(out)], tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())["rounds"]
     assert [m["round"] for m in metrics] == [0, 1, 2]
@@ -282,8 +282,11 @@ def test_eal_run_env_thor_end_to_end_and_resume(tmp_path):
     # Interrupted after round 1 and resumed: the same result as the uninterrupted run.
     cut = tmp_path / "cut"
     (tmp_path / "one.toml").write_text(RUN_TOML.replace("rounds = 2", "rounds = 1"))
-    assert _eal(["run", "--houses", str(houses), "--config", str(tmp_path / "run.toml"),
-                 "--out", str(cut)], tmp_path).returncode == 0
+    # --houses, the option's old name, still works and says it is deprecated.
+    old_name = _eal(["run", "--houses", str(houses), "--config", str(tmp_path / "run.toml"),
+                     "--out", str(cut)], tmp_path)
+    assert old_name.returncode == 0, old_name.stderr[-3000:]
+    assert "--houses is deprecated; it is --procthor-houses now" in old_name.stderr
     for late in ("state/round_02.json", "metrics.json"):
         (cut / late).unlink()
     resumed = _eal(["run", "--resume", str(cut)], tmp_path)
@@ -319,12 +322,20 @@ def test_thor_input_errors_are_clear(tmp_path, capsys):
 
     assert main(["run", "--env", "thor"]) == 2
     assert "no ProcTHOR houses file" in capsys.readouterr().err
-    assert main(["run", "--houses", str(tmp_path / "none.jsonl.gz")]) == 2
-    assert "does not exist" in capsys.readouterr().err
+    sweep_file = Path(__file__).resolve().parents[1] / "configs" / "sweep-cpu.toml"
+    for command in (["run"], ["sweep", "--config", str(sweep_file), "--out",
+                              str(tmp_path / "never")]):
+        for option in ("--procthor-houses", "--houses"):
+            args = [*command, option, str(tmp_path / "none.jsonl.gz")]
+            assert main(args) == 2, args
+            err = capsys.readouterr().err
+            assert "does not exist" in err, args
+            assert ("deprecated" in err) == (option == "--houses"), args
+    assert not (tmp_path / "never").exists()
     (tmp_path / "d").mkdir()
     assert main(["run", "--env", "thor", "--data", str(tmp_path / "d")]) == 2
     assert "is not a file" in capsys.readouterr().err
-    assert main(["run", "--env", "replay", "--houses", str(tmp_path / "d")]) == 2
+    assert main(["run", "--env", "replay", "--procthor-houses", str(tmp_path / "d")]) == 2
     assert "for --env thor" in capsys.readouterr().err
 
 

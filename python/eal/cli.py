@@ -32,14 +32,14 @@ def _start(args: argparse.Namespace) -> int:
     from eal.config import apply_settings, load_config, settings_from_assignments
     from eal.run import run
 
-    if args.houses is not None:
+    if args.procthor_houses is not None:
         if args.data is not None:
-            raise InputError("run: --houses (a ProcTHOR file) and --data both name the "
-                             "backend's data; give one")
+            raise InputError("run: --procthor-houses and --data both name the backend's "
+                             "data; give one")
         if args.env not in (None, "thor"):
-            raise InputError(f"run: --houses is a ProcTHOR file, for --env thor (not "
-                             f"{args.env!r})")
-        args.env, args.data = "thor", args.houses
+            raise InputError(f"run: --procthor-houses is a ProcTHOR file, for --env thor "
+                             f"(not {args.env!r})")
+        args.env, args.data = "thor", args.procthor_houses
     overrides = {"score": args.score, "agent": args.agent, "house": args.house,
                  "seed": args.seed, "surrogate": args.surrogate, "env": args.env,
                  "data": args.data, "oracle": args.oracle, "owl_weights": args.owl_weights,
@@ -89,6 +89,25 @@ def _bounded_int(low: int, high: int, what: str):
 
 _seed = _bounded_int(0, 2**63 - 1, "a seed")
 _workers = _bounded_int(1, 1024, "workers")
+
+
+class _DeprecatedHouses(argparse.Action):
+    """``--houses FILE``, the old name of ``--procthor-houses``: it still works, with a warning,
+    because ``eal pretrain --houses N`` (a count) and ``eal sweep --only-houses`` (suite
+    houses) made one word mean three things."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(f"{parser.prog}: --houses is deprecated; it is --procthor-houses now",
+              file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def _procthor_houses_option(parser: argparse.ArgumentParser, text: str) -> None:
+    parser.add_argument("--procthor-houses", dest="procthor_houses", default=None,
+                        metavar="FILE", help=text)
+    parser.add_argument("--houses", dest="procthor_houses", action=_DeprecatedHouses,
+                        metavar="FILE", help="deprecated: --procthor-houses")
 
 
 def _aggregate_options(parser: argparse.ArgumentParser, out: str, repetitions: int) -> None:
@@ -178,10 +197,10 @@ def _sweep(args: argparse.Namespace) -> int:
 
     spec = sweep_part(load_sweep(args.config, args.preset), seeds=args.seeds,
                       houses=args.only_houses)
-    if args.houses is not None:  # a ProcTHOR file for every run: the thor backend
+    if args.procthor_houses is not None:  # a ProcTHOR file for every run: the thor backend
         from dataclasses import replace
 
-        spec = replace(spec, base=replace(spec.base, env="thor", data=args.houses))
+        spec = replace(spec, base=replace(spec.base, env="thor", data=args.procthor_houses))
     dirs = run_sweep(spec, Path(args.out), executor=args.executor, workers=args.workers,
                      address=args.address)
     print(f"{len(dirs)} runs in {args.out}; aggregate them with: eal report {args.out}")
@@ -250,9 +269,8 @@ def main(argv: list[str] | None = None) -> int:
                         "ProcTHOR file (docs/thor.md); replay: recorded trajectories")
     p.add_argument("--data", default=None, metavar="DIR",
                    help="the replay dataset (docs/replay-format.md; `eal record` makes one)")
-    p.add_argument("--houses", default=None, metavar="FILE",
-                   help="a local ProcTHOR .jsonl.gz (implies --env thor): its first 64 "
-                        "houses pretrain, its last 10 adapt")
+    _procthor_houses_option(p, "a local ProcTHOR .jsonl.gz (implies --env thor): its first "
+                               "64 houses pretrain, its last 10 adapt")
     p.add_argument("--oracle", default=None, choices=["ground-truth", "owl"],
                    help="who labels the selected frames (default: ground truth)")
     p.add_argument("--owl-weights", default=None, metavar="DIR",
@@ -312,8 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--executor", default="local", choices=["local", "ray"])
     w.add_argument("--workers", type=_workers, default=None, help="local processes (1-1024)")
     w.add_argument("--address", default=None, help="a Ray cluster (default: a local one)")
-    w.add_argument("--houses", default=None, metavar="FILE",
-                   help="a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
+    _procthor_houses_option(w, "a local ProcTHOR .jsonl.gz for every run (sets env = thor)")
     w.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="run only these of the file's seeds (a long sweep in parts)")
     w.add_argument("--only-houses", type=int, nargs="+", default=None, metavar="HOUSE",

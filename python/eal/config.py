@@ -219,7 +219,7 @@ PRESETS: dict[str, RunConfig] = {
 
 
 # The paper's budget in the paper's simulator: AI2-THOR on a local ProcTHOR file (``data``,
-# ``eal run --env thor --houses FILE``), adaptation house 0 of its last 10 (docs/thor.md).
+# ``eal run --env thor --procthor-houses FILE``), adaptation house 0 of its last 10 (docs/thor.md).
 PRESETS["thor"] = replace(PRESETS["paper"], env="thor", house=0)
 
 

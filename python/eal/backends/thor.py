@@ -1,6 +1,6 @@
 """AI2-THOR on ProcTHOR houses as a backend (``env = "thor"``): the paper's own simulator.
 
-``data`` is a local ProcTHOR file (``--houses FILE.jsonl.gz``) and ``house`` one of its
+``data`` is a local ProcTHOR file (``--procthor-houses FILE.jsonl.gz``) and ``house`` one of its
 adaptation houses (0 to 9; :class:`eal.envs.procthor.ProcthorSuite`). The initial detector
 is pretrained on the suite's pretraining houses (a weights file, e.g. COCO weights converted, is
 fine-tuned there as the paper does), evaluated on the house's static held-out set, and an
@@ -73,7 +73,7 @@ class ThorBackend(SimulatorBackend):
 
     def check(self, config: RunConfig) -> None:
         if config.data is None:
-            raise InputError("thor: no ProcTHOR houses file (--houses FILE.jsonl.gz; "
+            raise InputError("thor: no ProcTHOR houses file (--procthor-houses FILE.jsonl.gz; "
                              "docs/thor.md)")
         if not Path(config.data).is_file():
             raise InputError(f"config: data {config.data!r} is not a file (env 'thor' reads "
