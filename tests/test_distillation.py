@@ -225,9 +225,9 @@ def test_a_retrain_distils_only_the_missed_classes_the_initial_detector_finds(tm
 
     found_calls, criteria = [], []
 
-    def found(detector, initial, frames, classes, min_frames):
-        out = pseudo_labels.classes_found(detector, initial, frames, classes, min_frames)
-        found_calls.append((len(frames), list(classes), min_frames, out))
+    def found(predictions, classes, min_frames):
+        out = pseudo_labels.classes_found(predictions, classes, min_frames)
+        found_calls.append((len(predictions.frames), list(classes), min_frames, out))
         return out
 
     real_train = model_module.train

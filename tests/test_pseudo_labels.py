@@ -15,6 +15,7 @@ from eal.detections import Detections
 from eal.detector import Detector, DetectorConfig
 from eal.detector.dataset import absent_classes, dataset_class_counts, dataset_images
 from eal.detector.pseudo_labels import (
+    InitialPredictions,
     confident_boxes,
     pseudo_label_frames,
     write_pseudo_label_dataset,
@@ -145,3 +146,59 @@ def test_a_retrain_trains_on_the_initial_detectors_pseudo_labels(tmp_path, monke
                         lambda *args: pytest.fail("the initial detector was asked"))
     off.retrain(one_box_dataset(tmp_path / "ann3", 4, cls=0), "r1", unlabelled=unlabelled)
     assert not (tmp_path / "off" / "pseudo-labels").exists()
+
+
+def test_the_initial_predictions_are_made_once_and_given_at_each_confidence(monkeypatch):
+    """One pass of the initial detector, at the lowest confidence asked for, serves each use
+    at its own: the boxes (and their probability rows) at or above it, the same as
+    confident_boxes keeps; below the lowest is refused (those boxes were never made)."""
+    import eal.detector.pseudo_labels as pseudo_labels
+
+    calls = []
+    made = [_prediction([0, 1, 1], [0.25, 0.6, 0.9]), Detections.empty(2)]
+    made[0] = Detections(made[0].boxes, made[0].classes, made[0].scores,
+                         np.eye(3, 2, dtype=np.float32))
+    monkeypatch.setattr(pseudo_labels, "predict_with",
+                        lambda det, weights, frames, conf: calls.append(conf) or made)
+    frames = [np.zeros((8, 8, 3), np.uint8)] * 2
+    predictions = InitialPredictions(object(), {}, frames, 0.2)
+    assert calls == []  # made when first asked
+    assert predictions.at(0.2) is made
+    high = predictions.at(0.5)
+    assert calls == [0.2]
+    np.testing.assert_array_equal(high[0].scores, np.float32([0.6, 0.9]))
+    np.testing.assert_array_equal(high[0].probs, np.eye(3, 2, dtype=np.float32)[1:])
+    kept = confident_boxes(made[0], 0.5)
+    np.testing.assert_array_equal(high[0].boxes, kept.boxes)
+    np.testing.assert_array_equal(high[0].classes, kept.classes)
+    assert len(high[1]) == 0
+    with pytest.raises(eal.EalError, match=r"made at confidence 0\.2, asked at 0\.1"):
+        predictions.at(0.1)
+
+
+def test_pseudo_labels_and_the_distilled_classes_share_one_pass(tmp_path, monkeypatch):
+    """A real retrain with pseudo-labels (at 0.5) and distillation of the missed classes the
+    initial detector finds (at the detector's 0.2): the initial detector runs over the
+    unannotated frames once, at 0.2, and each use reads its own confidence's boxes."""
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    import eal.detector.pseudo_labels as pseudo_labels
+
+    unlabelled = [np.full((32, 32, 3), 5 * k, np.uint8) for k in range(4)]
+    # Both "b" and "c" are missed by the annotations: "b" at 0.8 on frame 2 (pseudo-labelled,
+    # so no longer missed), "c" at 0.3 on frames 0, 1 and 3 (found at 0.2 on three frames,
+    # too weak to pseudo-label).
+    stand_in = [_prediction([2], [0.3]), _prediction([2], [0.3]), _prediction([1], [0.8]),
+                _prediction([2], [0.3])]
+    calls = []
+    monkeypatch.setattr(pseudo_labels, "predict_with",
+                        lambda det, weights, frames, conf: calls.append(conf) or stand_in)
+    config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                            conf=0.2, retrain_pseudo_labels=1.0, retrain_pseudo_label_conf=0.5,
+                            retrain_distill_absent_classes=True, retrain_distill_min_frames=3)
+    det = Detector(config, ["a", "b", "c"], tmp_path / "work")
+    det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+    det.retrain(one_box_dataset(tmp_path / "ann", 4, cls=0), "r1", unlabelled=unlabelled)
+    assert calls == [0.2]
+    listing = tmp_path / "work" / "pseudo-labels" / "r1" / "data.yaml"
+    assert len(dataset_images(listing)) == 4 + 1  # frame 2 alone has a box at 0.5 or more
+    assert det.distilled_classes == ["c"]

@@ -16,7 +16,8 @@ from eal.detector.adaptation import absent_class_loss, absent_classes_note, adap
 from eal.detector.architecture import architecture_of, build_network
 from eal.detector.cache import cache_dir
 from eal.detector.config import DetectorConfig, resolve_device, torch_device
-from eal.detector.pseudo_labels import classes_found, with_pseudo_labels
+from eal.detector.pseudo_labels import InitialPredictions, classes_found, with_pseudo_labels
+from eal.detector.rehearsal import with_rehearsal
 from eal.detector.training import AbsentClasses, train
 from eal.detector.ultralytics_glue import (
     TRAIN_AUGMENTATION,
@@ -196,11 +197,15 @@ class Detector:
         data_yaml = annotations = Path(data_yaml)
         cfg = self.config
         if cfg.retrain_rehearsal > 0:
-            data_yaml = self._with_rehearsal(annotations, tag)
+            data_yaml = with_rehearsal(self, annotations, tag)
+        # One pass of the initial detector over the unannotated frames serves both its uses.
+        predictions = InitialPredictions(self, initial, unlabelled, min(
+            cfg.conf, cfg.retrain_pseudo_label_conf))
         if cfg.retrain_pseudo_labels > 0:
-            data_yaml = with_pseudo_labels(self, data_yaml, annotations, unlabelled, tag, initial)
+            data_yaml = with_pseudo_labels(self, data_yaml, annotations, unlabelled, tag,
+                                           predictions)
         missing, loss = absent_class_loss(cfg, len(self.class_names), data_yaml, lambda c: (
-            classes_found(self, initial, unlabelled, c, cfg.retrain_distill_min_frames)))
+            classes_found(predictions, c, cfg.retrain_distill_min_frames)))
         distilled = loss.classes if loss is not None and loss.loss == "distill" else None
         self.distilled_classes = (None if distilled is None else
                                   [self.class_names[c] for c in distilled])
@@ -219,23 +224,15 @@ class Detector:
         self.load(adapted)
         return adapted
 
-    def _with_rehearsal(self, data_yaml: Path, tag: str) -> Path:
-        """``data_yaml``'s frames with a seeded sample of the pretraining set
-        (:mod:`eal.detector.rehearsal`), which is written (cached) on first use."""
-        from eal.detector.rehearsal import write_rehearsal_dataset
-
+    def pretraining_yaml(self) -> Path:
+        """The pretraining set's ``data.yaml``, rehearsal's pool, written (cached) on first use."""
         if self._pretraining_yaml is None:
             if self._pretraining_set is None or self.key is None:
                 raise EalError("detector: rehearsal needs the pretraining set: build the "
                                "detector with pretrain()")
             self._pretraining_yaml = self._pretraining_set(
                 cache_dir() / "datasets" / f"pretrain-{self.key}")
-        data, k = write_rehearsal_dataset(self.workdir / "rehearsal" / tag, data_yaml,
-                                          self._pretraining_yaml, self.config.retrain_rehearsal,
-                                          self.config.seed, self.class_names)
-        if self.progress is not None:
-            self.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
-        return data
+        return self._pretraining_yaml
 
     def train_from(self, init, data_yaml: Path, epochs: int, lr: float, tag: str,
                    warmup_epochs: float = 3.0, nominal_batch: int = 64, freeze: int = 0,

@@ -11,7 +11,8 @@ those classes stay in the training set with the house's own appearance. The fram
 sample seeded by the detector's seed and the number of annotated frames, as rehearsal's.
 
 The same predictions tell which of the classes the annotations miss the house has at all
-(:func:`classes_found`): ``retrain_distill_min_frames`` distils only those.
+(:func:`classes_found`): ``retrain_distill_min_frames`` distils only those. A retrain makes
+them once (:class:`InitialPredictions`), for both.
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ from eal.detector.dataset import (
     write_yolo_dataset,
 )
 from eal.envs.protocol import GroundTruth
-from eal.errors import InputError
+from eal.errors import EalError, InputError
 
 __all__ = [
+    "InitialPredictions",
     "classes_found",
     "classes_on_frames",
     "confident_boxes",
@@ -96,8 +98,51 @@ def write_pseudo_label_dataset(out: Path, training: Path, frames: Sequence[np.nd
     return write_image_listing(out, images, class_names)
 
 
+class InitialPredictions:
+    """The initial detector's predictions on a retrain's unannotated frames, made once, the
+    first time a use asks, at ``lowest_conf`` (the lowest confidence any use will ask), and
+    given to each use at its own confidence: pseudo-labels (:func:`with_pseudo_labels`) and
+    :func:`classes_found` both read them, and a pass over the buffer costs about an epoch of
+    a 40-frame retrain. The boxes at or above a confidence are the same whether NMS ran at
+    it or at a lower one (a box suppresses only boxes of lower confidence) unless a frame
+    reaches NMS's cap of boxes.
+
+    Args:
+        detector: the :class:`eal.detector.Detector` being retrained (left as it is).
+        initial: its initial weights, read (:func:`eal.detector.weights.read_weights`).
+        frames: uint8 ``(H, W, 3)`` RGB frames of the house no annotation labels.
+        lowest_conf: the confidence the predictions are made at, in ``[0, 1)``.
+    """
+
+    def __init__(self, detector, initial, frames: Sequence[np.ndarray],
+                 lowest_conf: float) -> None:
+        self.detector, self.initial, self.frames = detector, initial, frames
+        self.lowest_conf = float(lowest_conf)
+        self._made: list[Detections] | None = None
+
+    def at(self, conf: float) -> list[Detections]:
+        """The predictions, one per frame, with the boxes of confidence ``conf`` or more."""
+        if conf < self.lowest_conf:
+            raise EalError(f"initial predictions: made at confidence {self.lowest_conf}, "
+                           f"asked at {conf}")
+        if self._made is None:
+            self._made = predict_with(self.detector, self.initial, self.frames,
+                                      self.lowest_conf)
+        if conf == self.lowest_conf:
+            return self._made
+        return [_at_least(p, conf) for p in self._made]
+
+
+def _at_least(prediction: Detections, conf: float) -> Detections:
+    keep = np.asarray(prediction.scores) >= conf
+    probs = None if prediction.probs is None else prediction.probs[keep]
+    return Detections(prediction.boxes[keep], prediction.classes[keep],
+                      prediction.scores[keep], probs)
+
+
 def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
-                       unlabelled: Sequence[np.ndarray], tag: str, initial) -> Path:
+                       unlabelled: Sequence[np.ndarray], tag: str,
+                       predictions: InitialPredictions) -> Path:
     """The retrain's training set ``data_yaml`` with some of ``unlabelled`` labelled by the
     initial detector: up to ``retrain_pseudo_labels`` per annotated frame of
     ``annotations``, among the frames where it sees a class those miss
@@ -107,7 +152,8 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
     Args:
         detector: the :class:`eal.detector.Detector` being retrained (its configuration,
             classes, work folder and progress).
-        initial: its initial weights, read (:func:`eal.detector.weights.read_weights`).
+        predictions: the initial detector's on ``unlabelled``, asked at
+            ``retrain_pseudo_label_conf`` only when a frame is wanted and a class missed.
 
     Returns:
         The new ``data.yaml``.
@@ -117,13 +163,13 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
     annotated = len(dataset_images(annotations))
     count = extra_frame_count(cfg.retrain_pseudo_labels, annotated, len(unlabelled))
     missed = absent_classes(annotations, len(detector.class_names))
-    predictions = predict_with(detector, initial, unlabelled, conf) if count and missed else []
-    chosen = pseudo_label_frames(predictions, missed, count, conf,
+    boxes = predictions.at(conf) if count and missed else []
+    chosen = pseudo_label_frames(boxes, missed, count, conf,
                                  seed=[cfg.seed, annotated, 0x95E0D0])
     # No frame qualifies: the training set stays the one given (no empty dataset written).
     data = write_pseudo_label_dataset(
         detector.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
-        [confident_boxes(predictions[k], conf) for k in chosen],
+        [confident_boxes(boxes[k], conf) for k in chosen],
         detector.class_names) if chosen else data_yaml
     if detector.progress is not None:
         detector.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
@@ -155,21 +201,15 @@ def classes_on_frames(predictions: Sequence[Detections], classes: Sequence[int],
     return [c for c in wanted if frames[c] >= min_frames]
 
 
-def classes_found(detector, initial, frames: Sequence[np.ndarray], classes: Sequence[int],
+def classes_found(predictions: InitialPredictions, classes: Sequence[int],
                   min_frames: int) -> list[int]:
     """Which of ``classes`` the initial detector finds in the house: those it predicts, at
-    the detector's confidence ``conf``, on at least ``min_frames`` of ``frames``
-    (:func:`classes_on_frames`); none when there are no frames.
-
-    Args:
-        detector: the :class:`eal.detector.Detector` being retrained (left as it is).
-        initial: its initial weights, read (:func:`eal.detector.weights.read_weights`).
-        frames: uint8 ``(H, W, 3)`` RGB frames of the house no annotation labels.
-    """
-    if not len(frames) or not len(classes):
+    the detector's confidence ``conf``, on at least ``min_frames`` of the unannotated frames
+    of ``predictions`` (:func:`classes_on_frames`); none when there are no frames."""
+    if not len(predictions.frames) or not len(classes):
         return []
-    predictions = predict_with(detector, initial, frames, detector.config.conf)
-    return classes_on_frames(predictions, classes, min_frames)
+    return classes_on_frames(predictions.at(predictions.detector.config.conf), classes,
+                             min_frames)
 
 
 def predict_with(detector, weights, frames: Sequence[np.ndarray],

@@ -18,7 +18,7 @@ import numpy as np
 
 from eal.detector.dataset import dataset_images, extra_frame_count, write_image_listing
 
-__all__ = ["write_rehearsal_dataset"]
+__all__ = ["with_rehearsal", "write_rehearsal_dataset"]
 
 
 def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, ratio: float,
@@ -39,3 +39,21 @@ def write_rehearsal_dataset(out: Path, annotations: Path, pretraining: Path, rat
     rng = np.random.default_rng([int(seed), len(annotated), 0x4E4EA5])
     chosen = [pool[i] for i in sorted(rng.choice(len(pool), size=k, replace=False))] if k else []
     return write_image_listing(out, [*annotated, *chosen], class_names), k
+
+
+def with_rehearsal(detector, data_yaml: Path, tag: str) -> Path:
+    """The retrain's training set ``data_yaml`` with a seeded sample of the pretraining set
+    (:meth:`eal.detector.Detector.pretraining_yaml`), ``retrain_rehearsal`` per annotated
+    frame, written under the detector's work folder; the progress line says how many.
+
+    Args:
+        detector: the :class:`eal.detector.Detector` being retrained (its configuration,
+            classes, work folder, progress and pretraining set).
+    """
+    data, k = write_rehearsal_dataset(detector.workdir / "rehearsal" / tag, data_yaml,
+                                      detector.pretraining_yaml(),
+                                      detector.config.retrain_rehearsal, detector.config.seed,
+                                      detector.class_names)
+    if detector.progress is not None:
+        detector.progress(f"  {tag}: rehearsal adds {k} pretraining frames")
+    return data
