@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 
 from eal.detections import Detections, flatten
-from eal.detector.config import resolve_device
 from eal.envs.protocol import GroundTruth
 from eal.errors import InputError
 from eal.files import atomic_write_bytes, read_json, write_json
@@ -212,12 +211,13 @@ def load_round_weights(run_dir: RunDir, r: int, detector,
 
 
 def save_round_weights(run_dir: RunDir, r: int, detector, detector_config,
-                       annotated_frames: int) -> None:
+                       annotated_frames: int, device: str) -> None:
     """The round's weights: the detector the loop goes on with (adapted), the retrain's
     own when adaptation changed them, and a card saying how they were made from
     ``detector_config`` (a :class:`eal.detector.DetectorConfig`; ``weights/round_NN.json``)
-    and on which machine: a CPU retrain is reproducible on one machine at one torch thread
-    count, and a resumed run may go on with another, so each round says its own."""
+    and on which machine (``device``: the one the detector runs on, resolved): a CPU
+    retrain is reproducible on one machine at one torch thread count, and a resumed run may
+    go on with another, so each round says its own."""
     if detector.weights is None:
         return
     dest = run_dir.weights(r)
@@ -232,7 +232,7 @@ def save_round_weights(run_dir: RunDir, r: int, detector, detector_config,
         "format": "eal-round-weights/1", "round": r, "weights": dest.name,
         "retrained_weights": kept.name if kept is not None else None,
         "annotated_frames": annotated_frames,
-        "machine": machine_info(resolve_device(cfg.device)[0]),
+        "machine": machine_info(device),
         "adaptation": None if r == 0 else {
             "from": "the initial weights", "epochs": cfg.retrain_epochs,
             "lr": cfg.retrain_lr, "warmup_epochs": cfg.retrain_warmup_epochs,

@@ -79,10 +79,11 @@ class ActiveLearningRounds:
         self.truth_cache: dict[int, GroundTruth] = {}
         self.metrics: list[dict] = []
         self.class_ap = np.zeros(len(detector.class_names))
-        # The encoder runs where the detector does (a CUDA device falls back to the CPU there).
-        device = torch_device(resolve_device(config.detector.device)[0])
+        # The encoder runs where the detector does (a CUDA device falls back to the CPU there),
+        # and each round's weights card names that device.
+        self.device = resolve_device(config.detector.device)[0]
         self.encoder = make_encoder(config.resnet_weights, detector.detection_model,
-                                    config.detector.model, device=device)
+                                    config.detector.model, device=torch_device(self.device))
         self.shared = Shared(config, detector, self.buffer, self.annotated, self.rng,
                              self._scores, progress)
         collector.bind(self.shared)
@@ -212,7 +213,7 @@ class ActiveLearningRounds:
     def _end_round(self, r: int) -> None:
         """The round's weights, then everything a resumed run needs."""
         save_round_weights(self.run_dir, r, self.detector, self.config.detector,
-                           len(self.annotated))
+                           len(self.annotated), self.device)
         save_checkpoint(self.run_dir, r, self.buffer.predictions,
                         len(self.detector.class_names), {
                             "buffer_states": self.buffer.states,
