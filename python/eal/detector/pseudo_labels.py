@@ -47,9 +47,9 @@ __all__ = [
 
 def confident_boxes(prediction: Detections, conf: float) -> GroundTruth:
     """The boxes of ``prediction`` whose confidence is at least ``conf``, as labels."""
-    keep = np.asarray(prediction.scores) >= conf
-    return GroundTruth(np.asarray(prediction.boxes, np.float32)[keep].reshape(-1, 4),
-                       np.asarray(prediction.classes, np.int64)[keep])
+    kept = _at_least(prediction, conf)
+    return GroundTruth(np.asarray(kept.boxes, np.float32).reshape(-1, 4),
+                       np.asarray(kept.classes, np.int64))
 
 
 def pseudo_label_frames(predictions: Sequence[Detections], missed: Sequence[int], count: int,
@@ -134,6 +134,7 @@ class InitialPredictions:
 
 
 def _at_least(prediction: Detections, conf: float) -> Detections:
+    """The boxes of ``prediction`` (and their probability rows) of confidence ``conf`` or more."""
     keep = np.asarray(prediction.scores) >= conf
     probs = None if prediction.probs is None else prediction.probs[keep]
     return Detections(prediction.boxes[keep], prediction.classes[keep],
