@@ -47,9 +47,9 @@ __all__ = [
 
 def confident_boxes(prediction: Detections, conf: float) -> GroundTruth:
     """The boxes of ``prediction`` whose confidence is at least ``conf``, as labels."""
+    # Detections holds float32 (N, 4) boxes and int64 classes, and the mask keeps both.
     kept = _at_least(prediction, conf)
-    return GroundTruth(np.asarray(kept.boxes, np.float32).reshape(-1, 4),
-                       np.asarray(kept.classes, np.int64))
+    return GroundTruth(kept.boxes, kept.classes)
 
 
 def pseudo_label_frames(predictions: Sequence[Detections], missed: Sequence[int], count: int,
