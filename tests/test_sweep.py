@@ -195,6 +195,10 @@ def test_shipped_sweep_files_expand():
                               configs / f"sweep-cpu-{figure}adapt.toml",
                               retrain_distill_absent_classes=True,
                               retrain_distill_background_only=True)
+    # ... and the same at alpha 0.25, the one setting changed.
+    _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-alpha025.toml",
+                          configs / "sweep-cpu-adapt-distill-background.toml",
+                          retrain_interpolation=0.25)
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
