@@ -184,15 +184,15 @@ def test_shipped_sweep_files_expand():
     power = configs / "sweep-cpu-adapt-distill-background-power.toml"
     for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power}):
         assert len(expand(load_sweep(path))) in (45, 36), path.name
-    # The power check's pair on two more seeds: the background-only distillation's Oracle
-    # and Random runs, whose settings (and so whose folder names, up to the seed) they share.
+    # Figure 3 on two more seeds: the background-only distillation's runs, whose settings
+    # (and so whose folder names, up to the seed) they share.
     more = load_sweep(power)
-    assert (more.scores, more.seeds) == (("random", "oracle"), (3, 4))
     background = load_sweep(configs / "sweep-cpu-adapt-distill-background.toml")
+    assert more.seeds == (3, 4)
     assert more.base == background.base
-    assert (more.agents, more.houses, more.models) == (background.agents, background.houses,
-                                                       background.models)
-    assert len(expand(more)) == 12
+    assert (more.scores, more.agents, more.houses, more.models) == (
+        background.scores, background.agents, background.houses, background.models)
+    assert len(expand(more)) == 30
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
