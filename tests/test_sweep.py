@@ -182,7 +182,8 @@ def test_shipped_sweep_files_expand():
     assert len(small) == 75 and {cfg.rounds for _, cfg in small} == {10}
     # Every CPU sweep file reads, its detector settings checked (45 or 36 runs each).
     power = configs / "sweep-cpu-adapt-distill-background-power.toml"
-    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power}):
+    agents_more = configs / "sweep-cpu-agents-adapt-distill-background-seeds34.toml"
+    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power, agents_more}):
         assert len(expand(load_sweep(path))) in (45, 36), path.name
     # Figure 3 on two more seeds: the background-only distillation's runs, whose settings
     # (and so whose folder names, up to the seed) they share.
@@ -193,6 +194,14 @@ def test_shipped_sweep_files_expand():
     assert (more.scores, more.agents, more.houses, more.models) == (
         background.scores, background.agents, background.houses, background.models)
     assert len(expand(more)) == 30
+    # ... and Figure 5 on the same seeds, its Adaptive runs the file's above.
+    agents_five = load_sweep(agents_more)
+    agents_three = load_sweep(configs / "sweep-cpu-agents-adapt-distill-background.toml")
+    assert agents_five.seeds == (3, 4) and agents_five.base == agents_three.base
+    assert (agents_five.scores, agents_five.agents, agents_five.houses, agents_five.models) == (
+        agents_three.scores, agents_three.agents, agents_three.houses, agents_three.models)
+    assert len(expand(agents_five)) == 24
+    assert len({n for n, _ in expand(agents_five)} & {n for n, _ in expand(more)}) == 6
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
