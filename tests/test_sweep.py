@@ -142,6 +142,14 @@ def _assert_same_runs_but(path, base, **detector):
             == ref.detector
 
 
+def _assert_more_seeds(path, base, seeds):
+    """The sweep file ``path`` is ``base``'s at the ``seeds`` given, every other axis and
+    setting the same (so its runs' folder names are ``base``'s, up to the seed)."""
+    more, ref = load_sweep(path), load_sweep(base)
+    assert more.seeds == seeds
+    assert replace(more, seeds=ref.seeds) == ref
+
+
 def test_shipped_sweep_files_expand():
     from pathlib import Path
 
@@ -185,23 +193,14 @@ def test_shipped_sweep_files_expand():
     agents_more = configs / "sweep-cpu-agents-adapt-distill-background-seeds34.toml"
     for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power, agents_more}):
         assert len(expand(load_sweep(path))) in (45, 36), path.name
-    # Figure 3 on two more seeds: the background-only distillation's runs, whose settings
-    # (and so whose folder names, up to the seed) they share.
-    more = load_sweep(power)
-    background = load_sweep(configs / "sweep-cpu-adapt-distill-background.toml")
-    assert more.seeds == (3, 4)
-    assert more.base == background.base
-    assert (more.scores, more.agents, more.houses, more.models) == (
-        background.scores, background.agents, background.houses, background.models)
-    assert len(expand(more)) == 30
-    # ... and Figure 5 on the same seeds, its Adaptive runs the file's above.
-    agents_five = load_sweep(agents_more)
-    agents_three = load_sweep(configs / "sweep-cpu-agents-adapt-distill-background.toml")
-    assert agents_five.seeds == (3, 4) and agents_five.base == agents_three.base
-    assert (agents_five.scores, agents_five.agents, agents_five.houses, agents_five.models) == (
-        agents_three.scores, agents_three.agents, agents_three.houses, agents_three.models)
-    assert len(expand(agents_five)) == 24
-    assert len({n for n, _ in expand(agents_five)} & {n for n, _ in expand(more)}) == 6
+    # Figures 3 and 5 with the background-only distillation on two more seeds, the Adaptive
+    # runs of the second those of the first.
+    _assert_more_seeds(power, configs / "sweep-cpu-adapt-distill-background.toml", (3, 4))
+    _assert_more_seeds(agents_more, configs / "sweep-cpu-agents-adapt-distill-background.toml",
+                       (3, 4))
+    more, agents_five = expand(load_sweep(power)), expand(load_sweep(agents_more))
+    assert len(more) == 30 and len(agents_five) == 24
+    assert len({n for n, _ in agents_five} & {n for n, _ in more}) == 6
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
