@@ -422,6 +422,45 @@ def test_the_targets_bench_pools_a_runs_table_with_its_earlier_rows(tmp_path, mo
         bench.main()
 
 
+def test_the_confusion_bench_sorts_each_box_as_kept_relabelled_or_lost():
+    from eal.detections import Detections
+    from eal.envs.protocol import GroundTruth
+
+    bench = _bench("missed_class_confusion")
+    box = [[0, 0, 10, 10], [20, 20, 30, 30], [40, 40, 50, 50]]
+    # Frame 0: three boxes of class 2. The first is found as class 2 (and, overlapping
+    # more, as class 0: still kept, as AP50 counts it); the second only as class 1, best
+    # overlapping, and class 0, less; the third only at IoU 0.25, which is not a find.
+    truths = [GroundTruth(np.array(box, np.float32), np.array([2, 2, 2])),
+              GroundTruth(np.array(box[:1], np.float32), np.array([0]))]
+    predictions = [Detections(np.array([[0, 0, 10, 9], [0, 0, 10, 10], [20, 20, 30, 29],
+                                        [20, 20, 30, 27], [40, 40, 50, 42.5]], np.float32),
+                              np.array([2, 0, 1, 0, 2]), np.full(5, 0.5)),
+                   Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0))]
+    out = bench.box_outcomes(predictions, truths, [2, 0])
+    assert out[2] == [("kept", None), ("relabelled", 1), ("lost", None)]
+    assert out[0] == [("lost", None)]  # frame 1's box, with no prediction on that frame
+    assert bench.box_outcomes(predictions, truths, [5]) == {5: []}
+    with pytest.raises(ValueError, match="frames"):
+        bench.box_outcomes(predictions[:1], truths, [2])
+
+    rows = [{"run": "r", "class": "tomato", "boxes": 3,
+             "round0": {"ap50": 0.7, "kept": 3, "relabelled": 0, "lost": 0,
+                        "relabelled_as": {}, "relabelled_as_shown": 0},
+             "last": {"ap50": 0.4, "kept": 1, "relabelled": 1, "lost": 1,
+                      "relabelled_as": {"apple": 1}, "relabelled_as_shown": 1},
+             "transitions": {"kept -> kept": 1, "kept -> relabelled": 1, "kept -> lost": 1}}]
+    total = bench.summary(rows)
+    assert total["outcomes"]["last"] == {"kept": 1, "relabelled": 1, "lost": 1}
+    assert total["top_relabellings_last"] == {"tomato -> apple": 1}
+    assert total["transitions"]["kept -> lost"] == 1
+    assert total["relabelled_as_shown"] == {"round0": 0, "last": 1}
+    tomato = total["by_class"]["tomato"]
+    assert tomato["ap50_change"] == pytest.approx(-0.3)
+    assert (tomato["kept_round0"], tomato["kept_last"], tomato["most_given_last"]) == (
+        3, 1, "apple")
+
+
 def test_the_cost_bench_runs_the_baseline_and_the_recipe_as_given(tmp_path, monkeypatch):
     import json
     import sys
