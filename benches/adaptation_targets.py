@@ -9,10 +9,10 @@ run's gain; and P(Oracle > Random) with its interval.
 Each RUNS is a folder of run folders (``eal sweep --out``) or a report's ``runs.csv``,
 pooled: the classes a run's annotations show are read from its ``annotations/labels``;
 everything else from ``metrics.json``. The JSON keeps each run's row (``per_run``: missed
-held-out classes, classes no annotation shows among all, gain, what the missed classes
-lose), so that later runs can be pooled with these without their folders: a run read from
-a ``runs.csv`` (its mAP50 by round) takes its
-per-class row from the ``--earlier`` result that holds it, by run name.
+held-out classes and which they are, classes no annotation shows among all, gain, what the
+missed classes lose), so that later runs can be pooled with these without their folders: a
+run read from a ``runs.csv`` (its mAP50 by round) takes its per-class row from the
+``--earlier`` result that holds it, by run name.
 """
 
 from __future__ import annotations
@@ -64,9 +64,16 @@ def main() -> None:
         change = np.nan_to_num(ap_last) - np.nan_to_num(ap0)
         loss = float(np.mean(change[missed])) if missed else None
         evaluated = len(shown_classes) + len(missed)
+        names = json.loads((r.path / "metrics.json").read_text()).get("class_names")
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
                         "seed": r.seed, "held_out_classes": evaluated,
                         "missed_classes": len(missed),
+                        # Which they are, and their AP50 at round 0 and the last round, so
+                        # that a split by class outlives the run's folder.
+                        "missed": [{"class": names[c] if names else c,
+                                    "ap50_round0": float(ap0[c]),
+                                    "ap50_last": float(np.nan_to_num(ap_last[c]))}
+                                   for c in missed],
                         # Of all the detector's classes, held out or not, those no annotation
                         # shows: what the absent-class options act on.
                         "absent_classes": int(np.sum(shown == 0)),

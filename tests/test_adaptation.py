@@ -340,7 +340,8 @@ def _targets_run(folder: Path, score: str, house: int, ap50: tuple[list, list],
                "object_annotations": 3 * k, "class_entropy_bits": 1.0,
                "f1_annot": 0.5 if k else None}
               for k, ap in enumerate([first, middle, last])]
-    (run / "metrics.json").write_text(json.dumps({"rounds": rounds}))
+    (run / "metrics.json").write_text(json.dumps({"class_names": ["a", "b", "c"],
+                                                  "rounds": rounds}))
 
 
 def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monkeypatch):
@@ -364,6 +365,9 @@ def test_the_targets_bench_pools_folders_and_keeps_each_runs_row(tmp_path, monke
     assert rows[1000]["held_out_classes"] == 3
     assert rows[1000]["absent_classes"] == 1 and rows[1001]["absent_classes"] == 0
     assert rows[1000]["missed_class_loss"] == pytest.approx(-0.4)
+    assert rows[1000]["missed"] == [{"class": "c", "ap50_round0": pytest.approx(0.6),
+                                     "ap50_last": pytest.approx(0.2)}]
+    assert rows[1001]["missed"] == []
     assert rows[1001]["missed_class_loss"] is None
     assert rows[1001]["gain"] == pytest.approx(0.8 - np.mean([0.5, 0.5, 0.6]))
     assert result["missed_class_loss"] == {"runs_with_missed": 1,
