@@ -21,8 +21,45 @@ import argparse
 import json
 from collections import Counter, defaultdict
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+
+
+def ap50_of(round_metrics: dict) -> np.ndarray:
+    """A round's per-class AP50 (its ``metrics.json`` row) as float64 ``(C,)``, NaN for a
+    class the held-out set does not have."""
+    return np.array([np.nan if v is None else v for v in round_metrics["ap50"]], np.float64)
+
+
+class ClassSplit(NamedTuple):
+    """A finished run's held-out classes split by whether its annotations show them."""
+
+    ap0: np.ndarray
+    """AP50 per class at round 0, float64 ``(C,)`` (NaN: not in the held-out set)."""
+    ap_last: np.ndarray
+    """The same at the last round."""
+    shown: np.ndarray
+    """Boxes of each class in the run's annotations, int ``(C,)``."""
+    shown_classes: list[int]
+    """Held-out classes the annotations show."""
+    missed: list[int]
+    """Held-out classes they do not."""
+    class_names: list[str] | None
+    """The detector's class names, from ``metrics.json`` (None where it has none)."""
+
+
+def class_split(run) -> ClassSplit:
+    """:class:`ClassSplit` of ``run``, a :class:`eal.experiments.runs.RunRecord` read from
+    its folder."""
+    from eal.detector.dataset import dataset_class_counts
+    from eal.evaluation import annotated_split
+
+    ap0, ap_last = ap50_of(run.rounds[0]), ap50_of(run.rounds[-1])
+    shown = dataset_class_counts(run.path / "annotations" / "data.yaml", len(ap0))
+    shown_classes, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
+    names = json.loads((run.path / "metrics.json").read_text()).get("class_names")
+    return ClassSplit(ap0, ap_last, shown, shown_classes, missed, names)
 
 
 def main() -> None:
@@ -35,8 +72,6 @@ def main() -> None:
 
     from scipy.stats import spearmanr
 
-    from eal.detector.dataset import dataset_class_counts
-    from eal.evaluation import annotated_split
     from eal.experiments.aggregate import interquartile_mean, probability_of_improvement
     from eal.experiments.runs import find_runs, runs_left_out, strata
     from eal.method_names import method_name
@@ -56,15 +91,10 @@ def main() -> None:
         if "ap50" not in r.rounds[0]:  # a run of a runs.csv: its row from an earlier result
             per_run.append(_earlier_row(r, earlier))
             continue
-        ap0 = np.array([np.nan if v is None else v for v in r.rounds[0]["ap50"]], np.float64)
-        ap_last = np.array([np.nan if v is None else v for v in r.rounds[-1]["ap50"]],
-                           np.float64)
-        shown = dataset_class_counts(r.path / "annotations" / "data.yaml", len(ap0))
-        shown_classes, missed = annotated_split(ap0, np.flatnonzero(shown).tolist())
+        ap0, ap_last, shown, shown_classes, missed, names = class_split(r)
         change = np.nan_to_num(ap_last) - np.nan_to_num(ap0)
         loss = float(np.mean(change[missed])) if missed else None
         evaluated = len(shown_classes) + len(missed)
-        names = json.loads((r.path / "metrics.json").read_text()).get("class_names")
         per_run.append({"run": r.path.name, "method": r.method, "house": r.house,
                         "seed": r.seed, "held_out_classes": evaluated,
                         "missed_classes": len(missed),

@@ -39,6 +39,7 @@ def main() -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
 
     from _retrain import retrain_and_score, run_config
+    from adaptation_targets import ap50_of
     from eal.detector import write_yolo_dataset
     from eal.envs.suite import suite_class_names, suite_env
     from eal.evaluation import annotated_split
@@ -51,7 +52,7 @@ def main() -> None:
     shown = {c for f in labels for c in _label_classes(f)}
     # Round 0's AP50 is finite exactly for the classes of the house's held-out set.
     rounds = json.loads((args.run_dir / "metrics.json").read_text())["rounds"]
-    ap0 = np.array([np.nan if a is None else a for a in rounds[0]["ap50"]], np.float64)
+    ap0 = ap50_of(rounds[0])
     _, missing = annotated_split(ap0, shown)
     rng = np.random.default_rng(args.seed)
 

@@ -67,20 +67,19 @@ def box_outcomes(predictions: Sequence, truths: Sequence, classes: Sequence[int]
     return result
 
 
-def _run_rows(run, class_names: list[str]) -> list[dict]:
+def _run_rows(run) -> list[dict]:
     """One row per missed class of ``run`` (a :class:`eal.experiments.runs.RunRecord` with
     its folder): its AP50 and box outcomes at round 0 and the last round."""
     from _retrain import run_config, shipped_detector
-    from eal.detector.dataset import dataset_class_counts
+    from adaptation_targets import class_split
     from eal.envs.suite import static_eval_set
-    from eal.evaluation import annotated_split
 
-    ap = [np.array([np.nan if v is None else v for v in r["ap50"]], np.float64)
-          for r in (run.rounds[0], run.rounds[-1])]
-    shown = dataset_class_counts(run.path / "annotations" / "data.yaml", len(ap[0]))
-    _, missed = annotated_split(ap[0], np.flatnonzero(shown).tolist())
+    split = class_split(run)
+    shown, missed, class_names = split.shown, split.missed, split.class_names
     if not missed:
         return []
+    if class_names is None:
+        raise SystemExit(f"confusion: {run.path / 'metrics.json'} names no classes")
     last = len(run.rounds) - 1
     weights = [run.path / "weights" / f"round_{r:02d}.safetensors" for r in (0, last)]
     absent = [str(w) for w in weights if not w.is_file()]
@@ -100,7 +99,8 @@ def _run_rows(run, class_names: list[str]) -> list[dict]:
     for c in missed:
         row = {"run": run.path.name, "method": run.method, "house": run.house,
                "seed": run.seed, "class": class_names[c], "boxes": len(outcomes[0][c])}
-        for name, ap_r, out in zip(("round0", "last"), ap, outcomes, strict=True):
+        for name, ap_r, out in zip(("round0", "last"), (split.ap0, split.ap_last), outcomes,
+                                   strict=True):
             counts = Counter(o for o, _ in out[c])
             given = [k for o, k in out[c] if o == "relabelled"]
             row[name] = {"ap50": float(ap_r[c]), **{o: counts[o] for o in OUTCOMES},
@@ -136,23 +136,21 @@ def summary(rows: list[dict]) -> dict:
     frequent (missed class, class given) pairs at the last round."""
     total = {name: {o: sum(r[name][o] for r in rows) for o in OUTCOMES}
              for name in ("round0", "last")}
-    pairs = Counter()
+    pairs, transitions = Counter(), Counter()
+    by_class: dict[str, list[dict]] = {}
     for r in rows:
         for given, n in r["last"]["relabelled_as"].items():
             pairs[f"{r['class']} -> {given}"] += n
-    by_class: dict[str, list[dict]] = {}
-    for r in rows:
-        by_class.setdefault(r["class"], []).append(r)
-    transitions = Counter()
-    for r in rows:
         transitions.update(r["transitions"])
+        by_class.setdefault(r["class"], []).append(r)
+    class_totals = {c: _class_total(v) for c, v in by_class.items()}
     return {"runs": len({r["run"] for r in rows}), "missed_class_rows": len(rows),
             "boxes": sum(r["boxes"] for r in rows), "outcomes": total,
             "transitions": dict(transitions.most_common()),
             "relabelled_as_shown": {name: sum(r[name]["relabelled_as_shown"] for r in rows)
                                     for name in ("round0", "last")},
-            "by_class": {c: _class_total(v) for c, v in sorted(
-                by_class.items(), key=lambda kv: _class_total(kv[1])["ap50_change"])},
+            "by_class": dict(sorted(class_totals.items(),
+                                    key=lambda kv: kv[1]["ap50_change"])),
             "top_relabellings_last": dict(pairs.most_common(10))}
 
 
@@ -169,8 +167,7 @@ def main() -> None:
         raise SystemExit(f"confusion: no finished run under {', '.join(map(str, args.runs))}")
     rows = []
     for k, (name, run) in enumerate(sorted(runs.items()), start=1):
-        class_names = json.loads((run.path / "metrics.json").read_text())["class_names"]
-        rows.extend(_run_rows(run, class_names))
+        rows.extend(_run_rows(run))
         print(f"confusion: {k}/{len(runs)} runs ({name})", flush=True)
     result = {**summary(rows), "per_class": rows}
     print(json.dumps({k: v for k, v in result.items() if k != "per_class"}, indent=1))
