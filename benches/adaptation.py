@@ -66,6 +66,12 @@ OPTIONS = {
     # The initial detector's pseudo-labels on unannotated views (one per annotated frame, at
     # most; boxes at 0.5 or more), among those where it sees a class the annotations miss.
     "pseudo1": {"retrain_pseudo_labels": 1.0},
+    # Both remedies at once: the pseudo-labels put the missed classes' objects the initial
+    # detector finds into the training set, with their class; the classes still absent are
+    # distilled away from the labelled objects (pseudo-labelled ones included).
+    "distill-background-pseudo1": {"retrain_distill_absent_classes": True,
+                                   "retrain_distill_background_only": True,
+                                   "retrain_pseudo_labels": 1.0},
 }
 UNLABELLED_PER_ANNOTATED = 4
 """How many unannotated views each retrain is offered per annotated frame: a run's buffer

@@ -277,6 +277,22 @@ def _finished_run(folder: Path, house: int, picks: list[list[tuple]]) -> Path:
     return folder
 
 
+def test_every_option_of_the_adaptation_bench_is_a_valid_detector_configuration():
+    """Each row of the bench's grid is the quick detector with that option's settings: a
+    misspelt field or a combination DetectorConfig refuses fails here, not an hour into a
+    bench."""
+    from dataclasses import replace
+
+    from eal.config import QUICK_DETECTOR
+
+    bench = _bench("adaptation")
+    for name, option in bench.OPTIONS.items():
+        config = replace(QUICK_DETECTOR, **option)
+        assert all(getattr(config, k) == v for k, v in option.items()), name
+    both = replace(QUICK_DETECTOR, **bench.OPTIONS["distill-background-pseudo1"])
+    assert both.retrain_pseudo_labels == 1.0 and both.retrain_distill_background_only
+
+
 def test_the_adaptation_bench_retrains_on_a_runs_selections_in_round_order(tmp_path):
     from eal.envs.suite import suite_env
 

@@ -213,6 +213,10 @@ def test_shipped_sweep_files_expand():
                               configs / f"sweep-cpu-{figure}adapt.toml",
                               retrain_distill_absent_classes=True,
                               retrain_distill_background_only=True)
+    # ... with the initial detector's pseudo-labels as well, the one setting changed.
+    _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-pseudo.toml",
+                          configs / "sweep-cpu-adapt-distill-background.toml",
+                          retrain_pseudo_labels=1.0)
     # ... and the same at alpha 0.25, the one setting changed.
     _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-alpha025.toml",
                           configs / "sweep-cpu-adapt-distill-background.toml",
