@@ -442,6 +442,43 @@ def test_the_targets_bench_pools_a_runs_table_with_its_earlier_rows(tmp_path, mo
         bench.main()
 
 
+def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_out_set_have(
+        tmp_path, monkeypatch):
+    import json
+    import sys
+
+    # Held-out classes a and b (c has no AP: not in the held-out set); the annotations show
+    # a only. Round 1's pseudo-labels: one frame with a box of a and two of b; round 2's:
+    # two frames, one box of b and one of c.
+    nan = float("nan")
+    _targets_run(tmp_path, "random", 1000, ([0.5, 0.6, nan], [0.7, 0.5, nan]), [0])
+    run = tmp_path / "random-adaptive-h1000-s0"
+    for tag, frames in {"round01": ["0 .5 .5 .1 .1\n1 .2 .2 .1 .1\n1 .7 .7 .1 .1\n"],
+                        "round02": ["1 .5 .5 .1 .1\n", "2 .5 .5 .1 .1\n"]}.items():
+        folder = run / "detector" / "pseudo-labels" / tag / "frames"
+        (folder / "images").mkdir(parents=True)
+        (folder / "labels").mkdir()
+        for k, labels in enumerate(frames):
+            (folder / "images" / f"f{k}.png").write_bytes(b"")
+            (folder / "labels" / f"f{k}.txt").write_text(labels)
+    out = tmp_path / "pseudo.json"
+    monkeypatch.setattr(sys, "argv", ["pseudo_label_classes.py", str(tmp_path),
+                                      "--out", str(out)])
+    _bench("pseudo_label_classes").main()
+    result = json.loads(out.read_text())
+    assert result["retrains"] == 2
+    first, last = result["per_retrain"]
+    assert (first["frames"], last["frames"]) == (1, 2)
+    assert first["boxes"] == {"shown": 1, "missed_held_out": 2, "not_held_out": 0}
+    assert last["boxes"] == {"shown": 0, "missed_held_out": 1, "not_held_out": 1}
+    assert result["last_retrain_boxes"] == last["boxes"]
+    assert result["frames_per_retrain"] == {"min": 1, "max": 2, "mean": 1.5}
+    # A folder of runs without pseudo-labels says so rather than writing zeros.
+    (run / "detector").rename(run / "gone")
+    with pytest.raises(SystemExit, match="no run here has pseudo-labelled frames"):
+        _bench("pseudo_label_classes").main()
+
+
 def test_the_confusion_bench_sorts_each_box_as_kept_relabelled_or_lost():
     from eal.detections import Detections
     from eal.envs.protocol import GroundTruth

@@ -1,0 +1,101 @@
+"""What the initial detector's pseudo-labels put in a run's retrains: for each retrain of a
+finished run with ``retrain_pseudo_labels``, how many unannotated frames it labelled and
+how many of their boxes are of a class the run's annotations show, of a held-out class they
+miss (the classes the option is for), or of a class the house's held-out set does not have.
+
+    python benches/pseudo_label_classes.py RUNS [RUNS ...] [--out FILE.json]
+
+Each RUNS is a finished run folder or a folder of them (``eal sweep --out``) that still holds
+its detector's work folder (``detector/pseudo-labels/roundNN/frames``: the YOLO dataset of
+the pseudo-labelled frames each retrain added). A frame is pseudo-labelled when the initial
+detector sees, at ``retrain_pseudo_label_conf``, a class no annotation shows; that class
+may be one the house's held-out set has (a missed held-out class) or one it does not (an
+object the held-out views never show, or the initial detector's confident mistake), and
+every confident box of the frame is kept, the annotated classes' too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter
+from pathlib import Path
+
+KINDS = ("shown", "missed_held_out", "not_held_out")
+
+
+def label_classes(labels: Path) -> Counter:
+    """Boxes per class in a YOLO ``labels`` folder (one ``class cx cy w h`` line a box)."""
+    counts: Counter = Counter()
+    for file in sorted(labels.glob("*.txt")):
+        for line in file.read_text().splitlines():
+            if line.strip():
+                counts[int(line.split()[0])] += 1
+    return counts
+
+
+def box_kinds(classes: Counter, shown: set[int], held_out: set[int]) -> dict[str, int]:
+    """``classes`` (boxes per class) counted as :data:`KINDS`: of a class in ``shown`` (the
+    annotations show it), else of one in ``held_out`` (a held-out class they miss), else of a
+    class the held-out set does not have."""
+    out = dict.fromkeys(KINDS, 0)
+    for c, n in classes.items():
+        kind = "shown" if c in shown else "missed_held_out" if c in held_out else "not_held_out"
+        out[kind] += n
+    return out
+
+
+def run_rows(run) -> list[dict]:
+    """One row per retrain of ``run`` (a :class:`eal.experiments.runs.RunRecord`): its
+    round, the frames pseudo-labelled and their boxes by kind, the kinds judged against the
+    annotations of the run's last round (a class shown by then was shown when, or after,
+    the frame was labelled)."""
+    from adaptation_targets import class_split
+
+    split = class_split(run)
+    shown = {int(c) for c in range(len(split.shown)) if split.shown[c] > 0}
+    held_out = set(split.shown_classes) | set(split.missed)
+    rows = []
+    for folder in sorted((run.path / "detector" / "pseudo-labels").glob("round*")):
+        frames = folder / "frames"
+        images = list((frames / "images").glob("*")) if (frames / "images").is_dir() else []
+        classes = label_classes(frames / "labels") if (frames / "labels").is_dir() else Counter()
+        rows.append({"run": run.path.name, "method": run.method, "house": run.house,
+                     "seed": run.seed, "retrain": folder.name, "frames": len(images),
+                     "boxes": box_kinds(classes, shown, held_out)})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+
+    from eal.experiments.runs import find_runs
+
+    runs = [r for folder in args.runs for r in find_runs(folder)]
+    if not runs:
+        raise SystemExit(f"pseudo-labels: no finished run under {', '.join(map(str, args.runs))}")
+    rows = [row for r in runs for row in run_rows(r)]
+    if not rows:
+        raise SystemExit("pseudo-labels: no run here has pseudo-labelled frames "
+                         "(detector/pseudo-labels/roundNN/frames)")
+    last = {}
+    for row in rows:  # the runs' last retrains, the ones their final mAP50 comes from
+        last[row["run"]] = row
+    total = {kind: sum(row["boxes"][kind] for row in last.values()) for kind in KINDS}
+    frames = [row["frames"] for row in rows]
+    result = {"runs": len(runs), "retrains": len(rows),
+              "frames_per_retrain": {"min": min(frames), "max": max(frames),
+                                     "mean": sum(frames) / len(frames)},
+              "last_retrain_boxes": total, "per_retrain": rows}
+    text = json.dumps(result, indent=1)
+    print(json.dumps({k: v for k, v in result.items() if k != "per_retrain"}, indent=1))
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
