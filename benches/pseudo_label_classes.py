@@ -18,51 +18,45 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections import Counter
 from pathlib import Path
+
+import numpy as np
 
 KINDS = ("shown", "missed_held_out", "not_held_out")
 
 
-def label_classes(labels: Path) -> Counter:
-    """Boxes per class in a YOLO ``labels`` folder (one ``class cx cy w h`` line a box)."""
-    counts: Counter = Counter()
-    for file in sorted(labels.glob("*.txt")):
-        for line in file.read_text().splitlines():
-            if line.strip():
-                counts[int(line.split()[0])] += 1
-    return counts
-
-
-def box_kinds(classes: Counter, shown: set[int], held_out: set[int]) -> dict[str, int]:
-    """``classes`` (boxes per class) counted as :data:`KINDS`: of a class in ``shown`` (the
-    annotations show it), else of one in ``held_out`` (a held-out class they miss), else of a
-    class the held-out set does not have."""
+def box_kinds(counts: np.ndarray, shown: set[int], held_out: set[int]) -> dict[str, int]:
+    """``counts`` (boxes per class, int ``(C,)``) counted as :data:`KINDS`: of a class in
+    ``shown`` (the annotations show it), else of one in ``held_out`` (a held-out class they
+    miss), else of a class the held-out set does not have."""
     out = dict.fromkeys(KINDS, 0)
-    for c, n in classes.items():
+    for c in np.flatnonzero(counts).tolist():
         kind = "shown" if c in shown else "missed_held_out" if c in held_out else "not_held_out"
-        out[kind] += n
+        out[kind] += int(counts[c])
     return out
 
 
 def run_rows(run) -> list[dict]:
-    """One row per retrain of ``run`` (a :class:`eal.experiments.runs.RunRecord`): its
-    round, the frames pseudo-labelled and their boxes by kind, the kinds judged against the
-    annotations of the run's last round (a class shown by then was shown when, or after,
-    the frame was labelled)."""
+    """One row per retrain of ``run`` (a :class:`eal.experiments.runs.RunRecord`): the
+    retrain's folder name, the frames pseudo-labelled and their boxes by kind, the kinds
+    judged against the annotations of the run's last round (a class shown by then was shown
+    when, or after, the frame was labelled)."""
     from adaptation_targets import class_split
+    from eal.detector.dataset import dataset_class_counts, dataset_images
 
     split = class_split(run)
-    shown = {int(c) for c in range(len(split.shown)) if split.shown[c] > 0}
+    shown = set(np.flatnonzero(split.shown).tolist())
     held_out = set(split.shown_classes) | set(split.missed)
     rows = []
     for folder in sorted((run.path / "detector" / "pseudo-labels").glob("round*")):
-        frames = folder / "frames"
-        images = list((frames / "images").glob("*")) if (frames / "images").is_dir() else []
-        classes = label_classes(frames / "labels") if (frames / "labels").is_dir() else Counter()
+        data = folder / "frames" / "data.yaml"
+        if not data.is_file():  # the retrain found no frame to label (it wrote no dataset)
+            continue
         rows.append({"run": run.path.name, "method": run.method, "house": run.house,
-                     "seed": run.seed, "retrain": folder.name, "frames": len(images),
-                     "boxes": box_kinds(classes, shown, held_out)})
+                     "seed": run.seed, "retrain": folder.name,
+                     "frames": len(dataset_images(data)),
+                     "boxes": box_kinds(dataset_class_counts(data, len(split.shown)),
+                                        shown, held_out)})
     return rows
 
 
@@ -80,7 +74,7 @@ def main() -> None:
     rows = [row for r in runs for row in run_rows(r)]
     if not rows:
         raise SystemExit("pseudo-labels: no run here has pseudo-labelled frames "
-                         "(detector/pseudo-labels/roundNN/frames)")
+                         "(detector/pseudo-labels/roundNN/frames/data.yaml)")
     last = {}
     for row in rows:  # the runs' last retrains, the ones their final mAP50 comes from
         last[row["run"]] = row

@@ -458,6 +458,7 @@ def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_ou
         folder = run / "detector" / "pseudo-labels" / tag / "frames"
         (folder / "images").mkdir(parents=True)
         (folder / "labels").mkdir()
+        (folder / "data.yaml").write_text("names: [a, b, c]\n")
         for k, labels in enumerate(frames):
             (folder / "images" / f"f{k}.png").write_bytes(b"")
             (folder / "labels" / f"f{k}.txt").write_text(labels)
