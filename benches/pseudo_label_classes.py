@@ -60,6 +60,12 @@ def run_rows(run) -> list[dict]:
     return rows
 
 
+def last_retrain(run) -> str:
+    """The work-folder name of ``run``'s last retrain (the loop tags round ``r``'s retrain
+    ``roundNN``; ``run.rounds`` counts round 0, the initial detector, which has none)."""
+    return f"round{len(run.rounds) - 1:02d}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
@@ -71,14 +77,15 @@ def main() -> None:
     runs = [r for folder in args.runs for r in find_runs(folder)]
     if not runs:
         raise SystemExit(f"pseudo-labels: no finished run under {', '.join(map(str, args.runs))}")
-    rows = [row for r in runs for row in run_rows(r)]
+    by_run = [(r, run_rows(r)) for r in runs]
+    rows = [row for _, run in by_run for row in run]
     if not rows:
         raise SystemExit("pseudo-labels: no run here has pseudo-labelled frames "
                          "(detector/pseudo-labels/roundNN/frames/data.yaml)")
-    last = {}
-    for row in rows:  # the runs' last retrains, the ones their final mAP50 comes from
-        last[row["run"]] = row
-    total = {kind: sum(row["boxes"][kind] for row in last.values()) for kind in KINDS}
+    # The runs' last retrains, the ones their final mAP50 comes from; one that found no
+    # frame to label adds no box (an earlier retrain's boxes are not its).
+    last = [row for r, run in by_run for row in run if row["retrain"] == last_retrain(r)]
+    total = {kind: sum(row["boxes"][kind] for row in last) for kind in KINDS}
     frames = [row["frames"] for row in rows]
     result = {"runs": len(runs), "retrains": len(rows),
               "frames_per_retrain": {"min": min(frames), "max": max(frames),

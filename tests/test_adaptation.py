@@ -4,6 +4,7 @@ retrain."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -474,6 +475,12 @@ def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_ou
     assert last["boxes"] == {"shown": 0, "missed_held_out": 1, "not_held_out": 1}
     assert result["last_retrain_boxes"] == last["boxes"]
     assert result["frames_per_retrain"] == {"min": 1, "max": 2, "mean": 1.5}
+    # A last retrain that found no frame to label adds no box; round 1's are not its.
+    shutil.rmtree(run / "detector" / "pseudo-labels" / "round02")
+    _bench("pseudo_label_classes").main()
+    result = json.loads(out.read_text())
+    assert result["retrains"] == 1
+    assert result["last_retrain_boxes"] == {"shown": 0, "missed_held_out": 0, "not_held_out": 0}
     # A folder of runs without pseudo-labels says so rather than writing zeros.
     (run / "detector").rename(run / "gone")
     with pytest.raises(SystemExit, match="no run here has pseudo-labelled frames"):
