@@ -11,7 +11,14 @@ the pseudo-labelled frames each retrain added). A frame is pseudo-labelled when 
 detector sees, at ``retrain_pseudo_label_conf``, a class no annotation shows; that class
 may be one the house's held-out set has (a missed held-out class) or one it does not (an
 object the held-out views never show, or the initial detector's confident mistake), and
-every confident box of the frame is kept, the annotated classes' too.
+every confident box of the frame is kept, the annotated classes' too. For a house of the
+embedded MuJoCo suite, whose generator says which classes it places, ``house_lacks``
+counts the boxes of classes the house has no object of at all: confident mistakes for
+certain (``None`` for other environments). ``unshown_class_frames`` then says, for every
+retrain and class no annotation shows, on how many of the retrain's pseudo-labelled frames
+the class has a box, split by whether the house has objects of it: whether a rule that
+pseudo-labels only the classes found on at least k frames would keep the house's own
+missed objects and drop the mistakes.
 """
 
 from __future__ import annotations
@@ -36,15 +43,36 @@ def box_kinds(counts: np.ndarray, shown: set[int], held_out: set[int]) -> dict[s
     return out
 
 
+def house_classes(run) -> set[int] | None:
+    """The classes ``run``'s house places objects of, when it is a house of the embedded
+    MuJoCo suite (its generator is deterministic from the house seed); ``None`` otherwise."""
+    from eal.envs.house.generator import generate_house
+    from eal.files import read_json
+
+    config = read_json(run.path / "config.json")
+    if not isinstance(config, dict) or config.get("env") != "house":
+        return None
+    return set(generate_house(run.house).class_ids)
+
+
+def boxes_house_lacks(counts: np.ndarray, placed: set[int] | None) -> int | None:
+    """How many of ``counts``' boxes (int ``(C,)``) are of a class not in ``placed`` (the
+    classes the house has objects of); ``None`` when ``placed`` is unknown."""
+    if placed is None:
+        return None
+    return int(sum(int(counts[c]) for c in np.flatnonzero(counts).tolist() if c not in placed))
+
+
 def run_rows(run) -> list[dict]:
     """One row per retrain of ``run`` (a :class:`eal.experiments.runs.RunRecord`): the
     retrain's folder name, the frames pseudo-labelled and their boxes by kind, the kinds
     judged against the annotations of the run's last round (a class shown by then was shown
-    when, or after, the frame was labelled)."""
+    when, or after, the frame was labelled), and the boxes of classes the house lacks."""
     from adaptation_targets import class_split
-    from eal.detector.dataset import dataset_class_counts, dataset_images
+    from eal.detector.dataset import dataset_class_counts, dataset_class_frames, dataset_images
 
     split = class_split(run)
+    placed = house_classes(run)
     shown = set(np.flatnonzero(split.shown).tolist())
     held_out = set(split.shown_classes) | set(split.missed)
     rows = []
@@ -52,11 +80,19 @@ def run_rows(run) -> list[dict]:
         data = folder / "frames" / "data.yaml"
         if not data.is_file():  # the retrain found no frame to label (it wrote no dataset)
             continue
+        counts = dataset_class_counts(data, len(split.shown))
+        frames = dataset_class_frames(data, len(split.shown))
         rows.append({"run": run.path.name, "method": run.method, "house": run.house,
                      "seed": run.seed, "retrain": folder.name,
                      "frames": len(dataset_images(data)),
-                     "boxes": box_kinds(dataset_class_counts(data, len(split.shown)),
-                                        shown, held_out)})
+                     "boxes": box_kinds(counts, shown, held_out),
+                     "house_lacks": boxes_house_lacks(counts, placed),
+                     "unshown_class_frames": None if placed is None else {
+                         "house_has": [int(frames[c]) for c in np.flatnonzero(frames).tolist()
+                                       if c not in shown and c in placed],
+                         "house_lacks": [int(frames[c])
+                                         for c in np.flatnonzero(frames).tolist()
+                                         if c not in shown and c not in placed]}})
     return rows
 
 
@@ -64,6 +100,22 @@ def last_retrain(run) -> str:
     """The work-folder name of ``run``'s last retrain (the loop tags round ``r``'s retrain
     ``roundNN``; ``run.rounds`` counts round 0, the initial detector, which has none)."""
     return f"round{len(run.rounds) - 1:02d}"
+
+
+def unshown_class_frames(rows: list[dict]) -> dict | None:
+    """Over every retrain of ``rows``, the frame counts of the classes no annotation shows
+    (one per retrain and class), for the classes the house has and those it lacks: how many
+    there are, how many reach 1 to 5 frames, and their median; ``None`` when a row's house
+    is unknown."""
+    if any(row["unshown_class_frames"] is None for row in rows):
+        return None
+    out = {}
+    for kind in ("house_has", "house_lacks"):
+        counts = [n for row in rows for n in row["unshown_class_frames"][kind]]
+        out[kind] = {"classes": len(counts),
+                     "median_frames": float(np.median(counts)) if counts else None,
+                     "with_at_least": {str(k): sum(n >= k for n in counts) for k in range(1, 6)}}
+    return out
 
 
 def main() -> None:
@@ -86,11 +138,15 @@ def main() -> None:
     # frame to label adds no box (an earlier retrain's boxes are not its).
     last = [row for r, run in by_run for row in run if row["retrain"] == last_retrain(r)]
     total = {kind: sum(row["boxes"][kind] for row in last) for kind in KINDS}
+    lacks = [row["house_lacks"] for row in last]
+    # Known only when every last retrain's house is known (the embedded suite's).
+    total["house_lacks"] = None if None in lacks else sum(lacks)
     frames = [row["frames"] for row in rows]
     result = {"runs": len(runs), "retrains": len(rows),
               "frames_per_retrain": {"min": min(frames), "max": max(frames),
                                      "mean": sum(frames) / len(frames)},
-              "last_retrain_boxes": total, "per_retrain": rows}
+              "last_retrain_boxes": total,
+              "unshown_class_frames": unshown_class_frames(rows), "per_retrain": rows}
     text = json.dumps(result, indent=1)
     print(json.dumps({k: v for k, v in result.items() if k != "per_retrain"}, indent=1))
     if args.out is not None:

@@ -94,13 +94,21 @@ def test_class_rows_are_the_heads_class_logits_and_bad_inputs_are_refused():
 
 
 def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
-    from eal.detector.dataset import dataset_class_counts
+    from eal.detector.dataset import dataset_class_counts, dataset_class_frames
 
     data = one_box_dataset(tmp_path / "d", 3, cls=1)
     assert dataset_class_counts(data, 2).tolist() == [0, 3]
+    assert dataset_class_frames(data, 2).tolist() == [0, 3]
+    # One more frame with two boxes of class 1 and one of 0: boxes count each, frames once.
+    (tmp_path / "d" / "labels" / "two.txt").write_text(
+        "1 0.2 0.2 0.1 0.1\n1 0.7 0.7 0.1 0.1\n0 0.5 0.5 0.1 0.1\n")
+    assert dataset_class_counts(data, 2).tolist() == [1, 5]
+    assert dataset_class_frames(data, 2).tolist() == [1, 4]
     (tmp_path / "d" / "labels" / "bad.txt").write_text("7 0.5 0.5 0.1 0.1\n")
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
         dataset_class_counts(data, 2)
+    with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
+        dataset_class_frames(data, 2)
     with pytest.raises(eal.InputError, match=r"neither an images folder nor a train\.txt"):
         dataset_class_counts(tmp_path / "data.yaml", 2)
 
@@ -473,14 +481,47 @@ def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_ou
     assert (first["frames"], last["frames"]) == (1, 2)
     assert first["boxes"] == {"shown": 1, "missed_held_out": 2, "not_held_out": 0}
     assert last["boxes"] == {"shown": 0, "missed_held_out": 1, "not_held_out": 1}
-    assert result["last_retrain_boxes"] == last["boxes"]
+    assert {k: v for k, v in result["last_retrain_boxes"].items()
+            if k != "house_lacks"} == last["boxes"]
     assert result["frames_per_retrain"] == {"min": 1, "max": 2, "mean": 1.5}
+    # An environment not the embedded suite's: which classes the house has is unknown.
+    assert first["house_lacks"] is None and result["last_retrain_boxes"]["house_lacks"] is None
+    # House 1000 of the embedded suite places objects of classes 1 and 2 (b, c), not of 0 (a):
+    # round 1's box of a is a class the house lacks.
+    from eal.envs.house.generator import generate_house
+
+    placed = generate_house(1000).class_ids
+    assert 0 not in placed and {1, 2} <= placed
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "env": "house"}))
+    _bench("pseudo_label_classes").main()
+    result = json.loads(out.read_text())
+    assert [row["house_lacks"] for row in result["per_retrain"]] == [1, 0]
+    assert result["last_retrain_boxes"]["house_lacks"] == 0
+    # The unshown classes b and c, by frames: b on round 1's one frame, b and c on one
+    # frame each of round 2's; house 1000 has both.
+    assert [row["unshown_class_frames"] for row in result["per_retrain"]] == [
+        {"house_has": [1], "house_lacks": []}, {"house_has": [1, 1], "house_lacks": []}]
+    assert result["unshown_class_frames"] == {
+        "house_has": {"classes": 3, "median_frames": 1.0,
+                      "with_at_least": {"1": 3, "2": 0, "3": 0, "4": 0, "5": 0}},
+        "house_lacks": {"classes": 0, "median_frames": None,
+                        "with_at_least": {"1": 0, "2": 0, "3": 0, "4": 0, "5": 0}}}
+    # House 1001 has neither b nor c: the same frames count as the house's lacks.
+    assert not {1, 2} & generate_house(1001).class_ids
+    (run / "config.json").write_text(json.dumps({**config, "env": "house", "house": 1001}))
+    _bench("pseudo_label_classes").main()
+    result = json.loads(out.read_text())
+    assert result["unshown_class_frames"]["house_lacks"]["classes"] == 3
+    assert result["unshown_class_frames"]["house_has"]["classes"] == 0
+    (run / "config.json").write_text(json.dumps({**config, "env": "house"}))
     # A last retrain that found no frame to label adds no box; round 1's are not its.
     shutil.rmtree(run / "detector" / "pseudo-labels" / "round02")
     _bench("pseudo_label_classes").main()
     result = json.loads(out.read_text())
     assert result["retrains"] == 1
-    assert result["last_retrain_boxes"] == {"shown": 0, "missed_held_out": 0, "not_held_out": 0}
+    assert result["last_retrain_boxes"] == {"shown": 0, "missed_held_out": 0, "not_held_out": 0,
+                                            "house_lacks": 0}
     # A folder of runs without pseudo-labels says so rather than writing zeros.
     (run / "detector").rename(run / "gone")
     with pytest.raises(SystemExit, match="no run here has pseudo-labelled frames"):

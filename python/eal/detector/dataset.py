@@ -17,6 +17,7 @@ __all__ = [
     "PretrainingSet",
     "absent_classes",
     "dataset_class_counts",
+    "dataset_class_frames",
     "dataset_images",
     "extra_frame_count",
     "label_file",
@@ -137,6 +138,24 @@ def _label_files(data_yaml: Path) -> list[Path]:
     return [p for p in labels if p.is_file() and not p.is_symlink()]
 
 
+def _label_classes(label: Path, classes: int) -> list[int]:
+    """The class of each box of one YOLO label file, in file order.
+
+    Raises:
+        InputError: a line whose first field is not a class in ``0..classes-1``.
+    """
+    out = []
+    for n, line in enumerate(label.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        token = line.split()[0]
+        if not token.isdigit() or int(token) >= classes:
+            raise InputError(f"dataset: {str(label)!r} line {n}: {token!r} is not a class "
+                             f"in 0-{classes - 1}")
+        out.append(int(token))
+    return out
+
+
 def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
     """How many boxes of each class the training labels of a YOLO dataset eal wrote hold
     (a ``labels/`` folder, or those of the images a ``train.txt`` lists): int64
@@ -147,15 +166,22 @@ def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
     """
     counts = np.zeros(int(classes), np.int64)
     for label in _label_files(data_yaml):
-        for n, line in enumerate(label.read_text().splitlines(), start=1):
-            if not line.strip():
-                continue
-            token = line.split()[0]
-            if not token.isdigit() or int(token) >= classes:
-                raise InputError(f"dataset: {str(label)!r} line {n}: {token!r} is not a class "
-                                 f"in 0-{classes - 1}")
-            counts[int(token)] += 1
+        np.add.at(counts, _label_classes(label, classes), 1)
     return counts
+
+
+def dataset_class_frames(data_yaml: Path, classes: int) -> np.ndarray:
+    """On how many frames of a YOLO dataset eal wrote each class has a box (a frame counts
+    once however many boxes of the class it holds): int64 ``(classes,)``, read as
+    :func:`dataset_class_counts` reads the labels.
+
+    Raises:
+        InputError: a label line that is not a class in range.
+    """
+    frames = np.zeros(int(classes), np.int64)
+    for label in _label_files(data_yaml):
+        frames[sorted(set(_label_classes(label, classes)))] += 1
+    return frames
 
 
 def absent_classes(data_yaml: Path, classes: int) -> list[int]:
