@@ -18,7 +18,10 @@ certain (``None`` for other environments). ``unshown_class_frames`` then says, f
 retrain and class no annotation shows, on how many of the retrain's pseudo-labelled frames
 the class has a box, split by whether the house has objects of it: whether a rule that
 pseudo-labels only the classes found on at least k frames would keep the house's own
-missed objects and drop the mistakes.
+missed objects and drop the mistakes. ``missed_held_out_classes`` takes each run's held-out
+classes its annotations miss, with their AP50 change from round 0 to the last round, split
+by whether any of the run's retrains pseudo-labelled a frame with a box of the class:
+whether the classes are kept by their own pseudo-labels.
 """
 
 from __future__ import annotations
@@ -102,6 +105,38 @@ def last_retrain(run) -> str:
     return f"round{len(run.rounds) - 1:02d}"
 
 
+def missed_class_rows(run) -> list[dict]:
+    """One row per held-out class ``run``'s annotations miss: its name, its AP50 at round 0
+    and at the last round, and on how many frames the run's retrains pseudo-labelled it
+    (summed over the retrains)."""
+    from adaptation_targets import class_split
+    from eal.detector.dataset import dataset_class_frames
+
+    split = class_split(run)
+    frames = np.zeros(len(split.ap0), np.int64)
+    for folder in sorted((run.path / "detector" / "pseudo-labels").glob("round*")):
+        data = folder / "frames" / "data.yaml"
+        if data.is_file():
+            frames += dataset_class_frames(data, len(split.ap0))
+    names = split.class_names or [str(c) for c in range(len(split.ap0))]
+    return [{"run": run.path.name, "class": names[c], "ap50_round0": float(split.ap0[c]),
+             "ap50_last": float(split.ap_last[c]), "pseudo_labelled_frames": int(frames[c])}
+            for c in split.missed]
+
+
+def missed_class_summary(rows: list[dict]) -> dict:
+    """``rows`` (:func:`missed_class_rows`) split by whether the class was pseudo-labelled
+    on any frame: how many (run, class) pairs each side has and their mean AP50 change
+    (``None`` for an empty side)."""
+    out = {}
+    for side, keep in (("pseudo_labelled", True), ("never_pseudo_labelled", False)):
+        changes = [r["ap50_last"] - r["ap50_round0"] for r in rows
+                   if (r["pseudo_labelled_frames"] > 0) == keep]
+        out[side] = {"pairs": len(changes),
+                     "mean_ap50_change": float(np.mean(changes)) if changes else None}
+    return out
+
+
 def unshown_class_frames(rows: list[dict]) -> dict | None:
     """Over every retrain of ``rows``, the frame counts of the classes no annotation shows
     (one per retrain and class), for the classes the house has and those it lacks: how many
@@ -146,9 +181,13 @@ def main() -> None:
               "frames_per_retrain": {"min": min(frames), "max": max(frames),
                                      "mean": sum(frames) / len(frames)},
               "last_retrain_boxes": total,
-              "unshown_class_frames": unshown_class_frames(rows), "per_retrain": rows}
+              "unshown_class_frames": unshown_class_frames(rows)}
+    missed = [row for r in runs for row in missed_class_rows(r)]
+    result["missed_held_out_classes"] = {**missed_class_summary(missed), "per_class": missed}
+    result["per_retrain"] = rows
     text = json.dumps(result, indent=1)
-    print(json.dumps({k: v for k, v in result.items() if k != "per_retrain"}, indent=1))
+    print(json.dumps({k: v for k, v in result.items() if k != "per_retrain"}
+                     | {"missed_held_out_classes": missed_class_summary(missed)}, indent=1))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")

@@ -484,6 +484,14 @@ def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_ou
     assert {k: v for k, v in result["last_retrain_boxes"].items()
             if k != "house_lacks"} == last["boxes"]
     assert result["frames_per_retrain"] == {"min": 1, "max": 2, "mean": 1.5}
+    # The missed held-out class b (AP50 0.6 -> 0.5) has a pseudo-label box on a frame of
+    # each retrain.
+    missed = result["missed_held_out_classes"]
+    assert missed["per_class"] == [{"run": run.name, "class": "b", "ap50_round0": 0.6,
+                                    "ap50_last": 0.5, "pseudo_labelled_frames": 2}]
+    assert missed["pseudo_labelled"]["pairs"] == 1
+    assert missed["pseudo_labelled"]["mean_ap50_change"] == pytest.approx(-0.1)
+    assert missed["never_pseudo_labelled"] == {"pairs": 0, "mean_ap50_change": None}
     # An environment not the embedded suite's: which classes the house has is unknown.
     assert first["house_lacks"] is None and result["last_retrain_boxes"]["house_lacks"] is None
     # House 1000 of the embedded suite places objects of classes 1 and 2 (b, c), not of 0 (a):
@@ -520,6 +528,7 @@ def test_the_pseudo_label_bench_counts_boxes_by_what_the_annotations_and_held_ou
     _bench("pseudo_label_classes").main()
     result = json.loads(out.read_text())
     assert result["retrains"] == 1
+    assert result["missed_held_out_classes"]["per_class"][0]["pseudo_labelled_frames"] == 1
     assert result["last_retrain_boxes"] == {"shown": 0, "missed_held_out": 0, "not_held_out": 0,
                                             "house_lacks": 0}
     # A folder of runs without pseudo-labels says so rather than writing zeros.
