@@ -66,11 +66,16 @@ def boxes_house_lacks(counts: np.ndarray, placed: set[int] | None) -> int | None
     return int(sum(int(counts[c]) for c in np.flatnonzero(counts).tolist() if c not in placed))
 
 
-def run_rows(run) -> list[dict]:
-    """One row per retrain of ``run`` (a :class:`eal.experiments.runs.RunRecord`): the
-    retrain's folder name, the frames pseudo-labelled and their boxes by kind, the kinds
-    judged against the annotations of the run's last round (a class shown by then was shown
-    when, or after, the frame was labelled), and the boxes of classes the house lacks."""
+def run_rows(run) -> tuple[list[dict], list[dict]]:
+    """What ``run`` (a :class:`eal.experiments.runs.RunRecord`) pseudo-labelled, read once:
+
+    - one row per retrain: the retrain's folder name, the frames pseudo-labelled and their
+      boxes by kind, the kinds judged against the annotations of the run's last round (a
+      class shown by then was shown when, or after, the frame was labelled), the boxes of
+      classes the house lacks and the frame counts of the classes no annotation shows;
+    - one row per held-out class the annotations miss: its name, its AP50 at round 0 and at
+      the last round, and on how many frames the retrains pseudo-labelled it (summed).
+    """
     from adaptation_targets import class_split
     from eal.detector.dataset import dataset_class_counts, dataset_class_frames, dataset_images
 
@@ -79,24 +84,28 @@ def run_rows(run) -> list[dict]:
     shown = set(np.flatnonzero(split.shown).tolist())
     held_out = set(split.shown_classes) | set(split.missed)
     rows = []
+    labelled = np.zeros(len(split.ap0), np.int64)  # frames per class over every retrain
     for folder in sorted((run.path / "detector" / "pseudo-labels").glob("round*")):
         data = folder / "frames" / "data.yaml"
         if not data.is_file():  # the retrain found no frame to label (it wrote no dataset)
             continue
-        counts = dataset_class_counts(data, len(split.shown))
-        frames = dataset_class_frames(data, len(split.shown))
+        counts = dataset_class_counts(data, len(split.ap0))
+        frames = dataset_class_frames(data, len(split.ap0))
+        labelled += frames
+        unshown = [c for c in np.flatnonzero(frames).tolist() if c not in shown]
         rows.append({"run": run.path.name, "method": run.method, "house": run.house,
                      "seed": run.seed, "retrain": folder.name,
                      "frames": len(dataset_images(data)),
                      "boxes": box_kinds(counts, shown, held_out),
                      "house_lacks": boxes_house_lacks(counts, placed),
                      "unshown_class_frames": None if placed is None else {
-                         "house_has": [int(frames[c]) for c in np.flatnonzero(frames).tolist()
-                                       if c not in shown and c in placed],
-                         "house_lacks": [int(frames[c])
-                                         for c in np.flatnonzero(frames).tolist()
-                                         if c not in shown and c not in placed]}})
-    return rows
+                         "house_has": [int(frames[c]) for c in unshown if c in placed],
+                         "house_lacks": [int(frames[c]) for c in unshown if c not in placed]}})
+    names = split.class_names or [str(c) for c in range(len(split.ap0))]
+    missed = [{"run": run.path.name, "class": names[c], "ap50_round0": float(split.ap0[c]),
+               "ap50_last": float(split.ap_last[c]), "pseudo_labelled_frames": int(labelled[c])}
+              for c in split.missed]
+    return rows, missed
 
 
 def last_retrain(run) -> str:
@@ -105,29 +114,10 @@ def last_retrain(run) -> str:
     return f"round{len(run.rounds) - 1:02d}"
 
 
-def missed_class_rows(run) -> list[dict]:
-    """One row per held-out class ``run``'s annotations miss: its name, its AP50 at round 0
-    and at the last round, and on how many frames the run's retrains pseudo-labelled it
-    (summed over the retrains)."""
-    from adaptation_targets import class_split
-    from eal.detector.dataset import dataset_class_frames
-
-    split = class_split(run)
-    frames = np.zeros(len(split.ap0), np.int64)
-    for folder in sorted((run.path / "detector" / "pseudo-labels").glob("round*")):
-        data = folder / "frames" / "data.yaml"
-        if data.is_file():
-            frames += dataset_class_frames(data, len(split.ap0))
-    names = split.class_names or [str(c) for c in range(len(split.ap0))]
-    return [{"run": run.path.name, "class": names[c], "ap50_round0": float(split.ap0[c]),
-             "ap50_last": float(split.ap_last[c]), "pseudo_labelled_frames": int(frames[c])}
-            for c in split.missed]
-
-
 def missed_class_summary(rows: list[dict]) -> dict:
-    """``rows`` (:func:`missed_class_rows`) split by whether the class was pseudo-labelled
-    on any frame: how many (run, class) pairs each side has and their mean AP50 change
-    (``None`` for an empty side)."""
+    """``rows`` (the missed-class rows of :func:`run_rows`) split by whether the class was
+    pseudo-labelled on any frame: how many (run, class) pairs each side has and their mean
+    AP50 change (``None`` for an empty side)."""
     out = {}
     for side, keep in (("pseudo_labelled", True), ("never_pseudo_labelled", False)):
         changes = [r["ap50_last"] - r["ap50_round0"] for r in rows
@@ -164,14 +154,15 @@ def main() -> None:
     runs = [r for folder in args.runs for r in find_runs(folder)]
     if not runs:
         raise SystemExit(f"pseudo-labels: no finished run under {', '.join(map(str, args.runs))}")
-    by_run = [(r, run_rows(r)) for r in runs]
-    rows = [row for _, run in by_run for row in run]
+    by_run = [(r, *run_rows(r)) for r in runs]
+    rows = [row for _, retrains, _ in by_run for row in retrains]
     if not rows:
         raise SystemExit("pseudo-labels: no run here has pseudo-labelled frames "
                          "(detector/pseudo-labels/roundNN/frames/data.yaml)")
     # The runs' last retrains, the ones their final mAP50 comes from; one that found no
     # frame to label adds no box (an earlier retrain's boxes are not its).
-    last = [row for r, run in by_run for row in run if row["retrain"] == last_retrain(r)]
+    last = [row for r, retrains, _ in by_run for row in retrains
+            if row["retrain"] == last_retrain(r)]
     total = {kind: sum(row["boxes"][kind] for row in last) for kind in KINDS}
     lacks = [row["house_lacks"] for row in last]
     # Known only when every last retrain's house is known (the embedded suite's).
@@ -182,12 +173,12 @@ def main() -> None:
                                      "mean": sum(frames) / len(frames)},
               "last_retrain_boxes": total,
               "unshown_class_frames": unshown_class_frames(rows)}
-    missed = [row for r in runs for row in missed_class_rows(r)]
-    result["missed_held_out_classes"] = {**missed_class_summary(missed), "per_class": missed}
+    missed = [row for _, _, classes in by_run for row in classes]
+    summary = missed_class_summary(missed)
+    print(json.dumps(result | {"missed_held_out_classes": summary}, indent=1))
+    result["missed_held_out_classes"] = {**summary, "per_class": missed}
     result["per_retrain"] = rows
     text = json.dumps(result, indent=1)
-    print(json.dumps({k: v for k, v in result.items() if k != "per_retrain"}
-                     | {"missed_held_out_classes": missed_class_summary(missed)}, indent=1))
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text + "\n")
