@@ -72,6 +72,11 @@ OPTIONS = {
     "distill-background-pseudo1": {"retrain_distill_absent_classes": True,
                                    "retrain_distill_background_only": True,
                                    "retrain_pseudo_labels": 1.0},
+    # The same frames, without the initial detector's boxes of the missed classes (many of
+    # them its mistakes of classes the house lacks): those classes are distilled there.
+    "distill-background-pseudo1-missed-distilled": {
+        "retrain_distill_absent_classes": True, "retrain_distill_background_only": True,
+        "retrain_pseudo_labels": 1.0, "retrain_pseudo_label_missed": "distill"},
 }
 UNLABELLED_PER_ANNOTATED = 4
 """How many unannotated views each retrain is offered per annotated frame: a run's buffer

@@ -17,6 +17,7 @@ from eal.detector.dataset import absent_classes, dataset_class_counts, dataset_i
 from eal.detector.pseudo_labels import (
     InitialPredictions,
     confident_boxes,
+    labels_without,
     pseudo_label_frames,
     write_pseudo_label_dataset,
 )
@@ -202,3 +203,53 @@ def test_pseudo_labels_and_the_distilled_classes_share_one_pass(tmp_path, monkey
     listing = tmp_path / "work" / "pseudo-labels" / "r1" / "data.yaml"
     assert len(dataset_images(listing)) == 4 + 1  # frame 2 alone has a box at 0.5 or more
     assert det.distilled_classes == ["c"]
+
+
+def test_labels_without_drop_the_boxes_of_the_classes_named():
+    labels = GroundTruth(np.arange(12, dtype=np.float32).reshape(3, 4), np.array([0, 2, 1]))
+    kept = labels_without(labels, [2, 5])
+    assert kept.classes.tolist() == [0, 1]
+    np.testing.assert_array_equal(kept.boxes, labels.boxes[[0, 2]])
+    assert len(labels_without(labels, [0, 1, 2])) == 0
+    assert labels_without(labels, []).classes.tolist() == [0, 2, 1]
+
+
+def test_pseudo_label_missed_is_checked():
+    with pytest.raises(eal.InputError, match="retrain_pseudo_label_missed must be"):
+        DetectorConfig(retrain_pseudo_label_missed="soft")
+    for partial in ({"retrain_pseudo_labels": 1.0},
+                    {"retrain_distill_absent_classes": True}):
+        with pytest.raises(eal.InputError, match="set retrain_pseudo_labels above 0 and"):
+            DetectorConfig(retrain_pseudo_label_missed="distill", **partial)
+    DetectorConfig(retrain_pseudo_label_missed="distill", retrain_pseudo_labels=1.0,
+                   retrain_distill_absent_classes=True)
+
+
+def test_the_missed_classes_can_be_distilled_on_the_pseudo_labelled_frames(tmp_path,
+                                                                          monkeypatch):
+    """A real retrain with retrain_pseudo_label_missed = "distill": the frames chosen are
+    those of the "boxes" rule, labelled with the initial detector's boxes of the classes the
+    annotations show only, so the missed classes stay absent and are distilled."""
+    monkeypatch.setenv("EAL_CACHE", str(tmp_path / "cache"))
+    import eal.detector.pseudo_labels as pseudo_labels
+
+    unlabelled = [np.full((32, 32, 3), 5 * k, np.uint8) for k in range(4)]
+    # "b" (missed) at 0.8 on frames 1 and 3, the latter with an "a" box (shown) at 0.9.
+    stand_in = [Detections.empty(3), _prediction([1], [0.8]), Detections.empty(3),
+                _prediction([1, 0], [0.8, 0.9])]
+    monkeypatch.setattr(pseudo_labels, "predict_with", lambda det, weights, frames, conf: stand_in)
+    chosen = {}
+    for missed in ("boxes", "distill"):
+        config = DetectorConfig(image_size=64, pretrain_epochs=0, retrain_epochs=1, batch=4,
+                                retrain_pseudo_labels=1.0, retrain_pseudo_label_conf=0.5,
+                                retrain_distill_absent_classes=True,
+                                retrain_pseudo_label_missed=missed)
+        det = Detector(config, ["a", "b", "c"], tmp_path / missed)
+        det.pretrain(lambda root: one_box_dataset(Path(root), 4, cls=1))
+        det.retrain(one_box_dataset(tmp_path / f"ann-{missed}", 4, cls=0), "r1",
+                    unlabelled=unlabelled)
+        listing = tmp_path / missed / "pseudo-labels" / "r1" / "data.yaml"
+        chosen[missed] = (len(dataset_images(listing)), dataset_class_counts(listing, 3).tolist(),
+                          det.distilled_classes)
+    assert chosen["boxes"] == (4 + 2, [5, 2, 0], ["c"])
+    assert chosen["distill"] == (4 + 2, [5, 0, 0], ["b", "c"])

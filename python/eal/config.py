@@ -151,6 +151,8 @@ ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("detector", "retrain_interpolatio
                                               ("detector", "retrain_pseudo_labels"): 0.0,
                                               ("detector",
                                                "retrain_pseudo_label_conf"): 0.5,
+                                              ("detector",
+                                               "retrain_pseudo_label_missed"): "boxes",
                                               ("any_house",): False}
 """Settings added after runs were recorded, by path in :meth:`RunConfig.to_dict`, with the
 default that reproduces what those runs did."""

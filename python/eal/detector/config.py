@@ -17,6 +17,8 @@ __all__ = ["DetectorConfig", "resolve_device", "torch_device"]
 
 
 _DEVICE = re.compile(r"cpu|mps|(cuda:)?\d+(,\d+)*")
+PSEUDO_LABEL_MISSED = ("boxes", "distill")
+"""The values of ``retrain_pseudo_label_missed``."""
 
 
 def torch_device(device: str):
@@ -122,6 +124,13 @@ class DetectorConfig:
             ``retrain_pseudo_label_conf`` or more (0: none, the paper;
             :mod:`eal.detector.pseudo_labels`).
         retrain_pseudo_label_conf: the confidence a pseudo-label box needs, in ``(0, 1)``.
+        retrain_pseudo_label_missed: what the pseudo-labelled frames say of the classes the
+            annotations miss. ``"boxes"``: the initial detector's boxes of them, as of every
+            class. ``"distill"``: none: the frames keep its boxes of the classes the
+            annotations show, and the missed classes, still absent from the training set,
+            take the initial detector's probabilities as their targets there as on every
+            frame (``retrain_distill_absent_classes``, which it needs). Its confident mistakes
+            of classes the house has no object of then enter as soft targets, not as objects.
         retrain_freeze: the first layers kept frozen in the adaptation (ultralytics'
             ``freeze``; 0: none, as in the paper; 10: a v5u backbone). The CPU preset freezes
             the backbone: a few dozen frames then refine the head without erasing the
@@ -155,6 +164,7 @@ class DetectorConfig:
     retrain_distill_background_only: bool = False
     retrain_pseudo_labels: float = 0.0
     retrain_pseudo_label_conf: float = 0.5
+    retrain_pseudo_label_missed: str = "boxes"
     batch: int = 16
     device: str = "cpu"
     seed: int = 0
@@ -198,6 +208,8 @@ class DetectorConfig:
              "in [0, 100]"),
             ("retrain_pseudo_label_conf", 0.0 < self.retrain_pseudo_label_conf < 1.0,
              "in (0, 1)"),
+            ("retrain_pseudo_label_missed", self.retrain_pseudo_label_missed in PSEUDO_LABEL_MISSED,
+             " or ".join(repr(v) for v in PSEUDO_LABEL_MISSED)),
         ]
         for name, ok, want in checks:
             if not ok:
@@ -210,6 +222,12 @@ class DetectorConfig:
             if getattr(self, name) and not self.retrain_distill_absent_classes:
                 raise InputError(f"detector: {name} says how the absent classes are "
                                  f"distilled; set retrain_distill_absent_classes too")
+        if self.retrain_pseudo_label_missed == "distill" and not (
+                self.retrain_pseudo_labels > 0 and self.retrain_distill_absent_classes):
+            raise InputError("detector: retrain_pseudo_label_missed = 'distill' leaves the "
+                             "missed classes to the distillation on the pseudo-labelled "
+                             "frames; set retrain_pseudo_labels above 0 and "
+                             "retrain_distill_absent_classes too")
         if not _DEVICE.fullmatch(str(self.device)):
             raise InputError(f"detector: device must be 'cpu', 'mps', a CUDA index such as "
                              f"'0' or '0,1', or 'cuda:0'; got {self.device!r}")

@@ -10,6 +10,12 @@ the others), chosen among the frames where it sees a class the annotations miss,
 those classes stay in the training set with the house's own appearance. The frames are a
 sample seeded by the detector's seed and the number of annotated frames, as rehearsal's.
 
+Many of those boxes are its confident mistakes of classes the house has none of. With
+``retrain_pseudo_label_missed = "distill"`` the frames keep only its boxes of the classes
+the annotations show; the missed ones stay absent from the training set, so the absent-class
+distillation gives them the initial detector's probabilities as targets on these frames too
+(rather than the "no object here" a frame labelled with some classes only would teach).
+
 The same predictions tell which of the classes the annotations miss the house has at all
 (:func:`classes_found`): ``retrain_distill_min_frames`` distils only those. A retrain makes
 them once (:class:`InitialPredictions`), for both.
@@ -38,6 +44,7 @@ __all__ = [
     "classes_found",
     "classes_on_frames",
     "confident_boxes",
+    "labels_without",
     "predict_with",
     "pseudo_label_frames",
     "with_pseudo_labels",
@@ -50,6 +57,12 @@ def confident_boxes(prediction: Detections, conf: float) -> GroundTruth:
     # Detections holds float32 (N, 4) boxes and int64 classes, and the mask keeps both.
     kept = _at_least(prediction, conf)
     return GroundTruth(kept.boxes, kept.classes)
+
+
+def labels_without(labels: GroundTruth, classes: Sequence[int]) -> GroundTruth:
+    """``labels`` less the boxes of ``classes`` (class indices)."""
+    keep = ~np.isin(labels.classes, np.asarray(list(classes), np.int64))
+    return GroundTruth(labels.boxes[keep], labels.classes[keep])
 
 
 def pseudo_label_frames(predictions: Sequence[Detections], missed: Sequence[int], count: int,
@@ -148,7 +161,8 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
     initial detector: up to ``retrain_pseudo_labels`` per annotated frame of
     ``annotations``, among the frames where it sees a class those miss
     (:func:`pseudo_label_frames`, seeded by the detector's seed and the number of annotated
-    frames), written under the detector's work folder.
+    frames), written under the detector's work folder; with
+    ``retrain_pseudo_label_missed = "distill"`` without its boxes of those classes.
 
     Args:
         detector: the :class:`eal.detector.Detector` being retrained (its configuration,
@@ -167,11 +181,13 @@ def with_pseudo_labels(detector, data_yaml: Path, annotations: Path,
     boxes = predictions.at(conf) if count and missed else []
     chosen = pseudo_label_frames(boxes, missed, count, conf,
                                  seed=[cfg.seed, annotated, 0x95E0D0])
+    labels = [confident_boxes(boxes[k], conf) for k in chosen]
+    if cfg.retrain_pseudo_label_missed == "distill":
+        labels = [labels_without(lb, missed) for lb in labels]
     # No frame qualifies: the training set stays the one given (no empty dataset written).
     data = write_pseudo_label_dataset(
         detector.workdir / "pseudo-labels" / tag, data_yaml, [unlabelled[k] for k in chosen],
-        [confident_boxes(boxes[k], conf) for k in chosen],
-        detector.class_names) if chosen else data_yaml
+        labels, detector.class_names) if chosen else data_yaml
     if detector.progress is not None:
         detector.progress(f"  {tag}: pseudo-labels of the initial detector on {len(chosen)} "
                           f"of {len(unlabelled)} unannotated frames ({len(missed)} classes "

@@ -246,5 +246,6 @@ def save_round_weights(run_dir: RunDir, r: int, detector, detector_config,
             "distill_background_only": cfg.retrain_distill_background_only,
             "distilled_classes": getattr(detector, "distilled_classes", None),
             "pseudo_label_ratio": cfg.retrain_pseudo_labels,
-            "pseudo_label_conf": cfg.retrain_pseudo_label_conf},
+            "pseudo_label_conf": cfg.retrain_pseudo_label_conf,
+            "pseudo_label_missed": cfg.retrain_pseudo_label_missed},
     })
