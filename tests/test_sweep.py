@@ -217,6 +217,10 @@ def test_shipped_sweep_files_expand():
     _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-pseudo.toml",
                           configs / "sweep-cpu-adapt-distill-background.toml",
                           retrain_pseudo_labels=1.0)
+    # ... with the pseudo-labels' boxes of the shown classes only, the one setting changed.
+    pseudo = configs / "sweep-cpu-adapt-distill-background-pseudo.toml"
+    _assert_same_runs_but(pseudo.with_name(pseudo.stem + "-missed-distilled.toml"), pseudo,
+                          retrain_pseudo_label_missed="distill")
     # ... and the same at alpha 0.25, the one setting changed.
     _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-alpha025.toml",
                           configs / "sweep-cpu-adapt-distill-background.toml",
