@@ -214,6 +214,7 @@ def test_eal_run_end_to_end_with_a_real_tiny_yolo(tmp_path, monkeypatch):
         assert (out / name).exists(), name
     card = json.loads((out / "weights" / "round_02.json").read_text())
     assert card["adaptation"]["interpolation_alpha"] == 1.0 and card["annotated_frames"] == 4
+    assert card["adaptation"]["pseudo_label_missed"] == "boxes"  # every option is recorded
     assert card["retrained_weights"] is None  # alpha 1: the retrained weights are the adapted
     import torch
 
