@@ -77,7 +77,7 @@ def run_rows(run) -> tuple[list[dict], list[dict]]:
       the last round, and on how many frames the retrains pseudo-labelled it (summed).
     """
     from adaptation_targets import class_split
-    from eal.detector.dataset import dataset_class_counts, dataset_class_frames, dataset_images
+    from eal.detector.dataset import dataset_class_tally, dataset_images
 
     split = class_split(run)
     placed = house_classes(run)
@@ -89,8 +89,7 @@ def run_rows(run) -> tuple[list[dict], list[dict]]:
         data = folder / "frames" / "data.yaml"
         if not data.is_file():  # the retrain found no frame to label (it wrote no dataset)
             continue
-        counts = dataset_class_counts(data, len(split.ap0))
-        frames = dataset_class_frames(data, len(split.ap0))
+        counts, frames = dataset_class_tally(data, len(split.ap0))
         labelled += frames
         unshown = [c for c in np.flatnonzero(frames).tolist() if c not in shown]
         rows.append({"run": run.path.name, "method": run.method, "house": run.house,

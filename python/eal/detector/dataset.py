@@ -156,32 +156,43 @@ def _label_classes(label: Path, classes: int) -> list[int]:
     return out
 
 
-def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
-    """How many boxes of each class the training labels of a YOLO dataset eal wrote hold
-    (a ``labels/`` folder, or those of the images a ``train.txt`` lists): int64
-    ``(classes,)``.
+def dataset_class_tally(data_yaml: Path, classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Both tallies of a YOLO dataset eal wrote, from one reading of its training labels (a
+    ``labels/`` folder, or those of the images a ``train.txt`` lists): how many boxes of each
+    class they hold, and on how many frames each class has a box (a frame counts once however
+    many boxes of the class it holds). Two int64 arrays ``(classes,)``: ``(boxes, frames)``.
 
     Raises:
-        InputError: no labels, or a label line that is not a class in range.
+        InputError: a folder with neither labels nor a listing, or a label line that is not
+            a class in range.
     """
-    counts = np.zeros(int(classes), np.int64)
+    boxes = np.zeros(int(classes), np.int64)
+    frames = np.zeros(int(classes), np.int64)
     for label in _label_files(data_yaml):
-        np.add.at(counts, _label_classes(label, classes), 1)
-    return counts
+        found = _label_classes(label, classes)
+        np.add.at(boxes, found, 1)
+        frames[sorted(set(found))] += 1
+    return boxes, frames
+
+
+def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
+    """How many boxes of each class the training labels of a YOLO dataset eal wrote hold:
+    int64 ``(classes,)``, the first of :func:`dataset_class_tally`.
+
+    Raises:
+        InputError: as :func:`dataset_class_tally`.
+    """
+    return dataset_class_tally(data_yaml, classes)[0]
 
 
 def dataset_class_frames(data_yaml: Path, classes: int) -> np.ndarray:
-    """On how many frames of a YOLO dataset eal wrote each class has a box (a frame counts
-    once however many boxes of the class it holds): int64 ``(classes,)``, read as
-    :func:`dataset_class_counts` reads the labels.
+    """On how many frames of a YOLO dataset eal wrote each class has a box: int64
+    ``(classes,)``, the second of :func:`dataset_class_tally`.
 
     Raises:
-        InputError: a label line that is not a class in range.
+        InputError: as :func:`dataset_class_tally`.
     """
-    frames = np.zeros(int(classes), np.int64)
-    for label in _label_files(data_yaml):
-        frames[sorted(set(_label_classes(label, classes)))] += 1
-    return frames
+    return dataset_class_tally(data_yaml, classes)[1]
 
 
 def absent_classes(data_yaml: Path, classes: int) -> list[int]:
