@@ -4,13 +4,19 @@ Ray executor on a local Ray instance, each with two tiny real runs."""
 from __future__ import annotations
 
 import json
+import math
+import multiprocessing as mp
+import os
+import signal
+import threading
+import time
 from dataclasses import replace
 
 import pytest
 
 import eal
 from eal.experiments.report import make_report
-from eal.experiments.sweep import expand, is_finished, load_sweep, run_sweep
+from eal.experiments.sweep import expand, in_processes, is_finished, load_sweep, run_sweep
 
 pytest.importorskip("mujoco")
 pytest.importorskip("ultralytics")
@@ -76,6 +82,56 @@ def test_local_sweep_runs_then_skips_finished_runs(tmp_path, sweep_file):
     run_sweep(spec, out, workers=1, progress=lines.append)
     assert "1 already finished, 1 to run" in lines[0]
     assert make_report(out, repetitions=200).exists()
+
+
+def test_a_failed_job_is_said_at_once_and_the_others_still_run():
+    # math.sqrt(-1) raises ValueError in its worker; the other jobs end normally.
+    done, failed = [], []
+    jobs = [("a", (4.0,)), ("bad", (-1.0,)), ("b", (9.0,)), ("c", (16.0,))]
+    with pytest.raises(ValueError, match="math domain error"):
+        in_processes(math.sqrt, jobs, 2, done.append,
+                     lambda name, error: failed.append((name, type(error))))
+    assert sorted(done) == ["a", "b", "c"] and failed == [("bad", ValueError)]
+
+
+def test_an_interrupt_stops_the_running_jobs_and_cancels_the_queued_ones():
+    """SIGINT to this process alone (as `kill -INT` does; Ctrl-C also reaches the workers)
+    stops the pool at once: without the handling, its workers would sleep through every one
+    of the four jobs (4 minutes) before the interrupt came back."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # CI may ignore it
+    others = set(mp.active_children())
+    done: list[str] = []
+    timer = threading.Timer(2.0, os.kill, (os.getpid(), signal.SIGINT))
+    started = time.monotonic()
+    try:
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            in_processes(time.sleep, [(f"job{i}", (120.0,)) for i in range(4)], 2,
+                         done.append, lambda name, error: done.append(name))
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
+    # Long before the first job could have ended, with no job counted and no worker left.
+    assert time.monotonic() - started < 60 and done == []
+    assert set(mp.active_children()) <= others
+
+
+def test_an_interrupted_sweep_says_how_to_go_on(tmp_path, sweep_file, monkeypatch, capsys):
+    import eal.experiments.sweep as sweep_module
+    from eal.cli import main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_module, "_pretrain_once", lambda configs, progress: None)
+    monkeypatch.setattr(sweep_module, "_local", interrupted)
+    lines: list[str] = []
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(load_sweep(sweep_file), tmp_path / "out", workers=1, progress=lines.append)
+    assert lines[-1].startswith("sweep: interrupted with 0 of 2 runs done; the same command")
+    # The command line: one line and exit status 130, not a traceback.
+    assert main(["sweep", "--config", str(sweep_file), "--out", str(tmp_path / "out")]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "eal: interrupted"
 
 
 @pytest.mark.slow

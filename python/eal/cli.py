@@ -388,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
     except EalError as err:
         print(f"eal: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, not a traceback (runs and sweeps resume)
+        print("eal: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

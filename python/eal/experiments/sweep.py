@@ -182,10 +182,15 @@ def run_sweep(spec: SweepSpec, out: Path, *, executor: str = "local", workers: i
         _pretrain_once([cfg for _, cfg in todo], progress)
         clock = _Clock(len(todo), progress,
                        {path.name: _work_left(path, cfg) for path, cfg in todo})
-        if executor == "local":
-            _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), clock)
-        else:
-            _ray(todo, address, clock)
+        try:
+            if executor == "local":
+                _local(todo, workers or max(1, (os.cpu_count() or 2) // 2), clock)
+            else:
+                _ray(todo, address, clock)
+        except KeyboardInterrupt:
+            progress(f"sweep: interrupted with {clock.done} of {len(todo)} runs done; the "
+                     "same command goes on, each run from its last finished round")
+            raise
         progress(f"sweep: {len(todo)} runs done in {_hms(clock.elapsed())}")
     return [out / name for name, _ in runs]
 
@@ -222,6 +227,12 @@ class _Clock:
         self.progress(f"sweep: {self.done}/{self.total} done ({name}), {_hms(elapsed)} "
                       f"elapsed, about {_hms(left)} left")
 
+    def failed(self, name: str, error: BaseException) -> None:
+        """Says a run that raised, at once (the sweep goes on with the others); its work no
+        longer counts towards the time left."""
+        self.work_total -= self.work.get(name, 1.0)
+        self.progress(f"sweep: {name} failed: {type(error).__name__}: {error}")
+
 
 def _work_left(out: Path, config: RunConfig) -> float:
     """The share of a run's retrain rounds (1..R) without a checkpoint under ``out``: 1 for a
@@ -248,15 +259,49 @@ def _pretrain_once(configs: list[RunConfig], progress: Callable[[str], None]) ->
 
 
 def _local(todo: list[tuple[Path, RunConfig]], workers: int, clock: _Clock) -> None:
+    in_processes(_run_one, [(path.name, (str(path), cfg)) for path, cfg in todo], workers,
+                 clock.finished, clock.failed)
+
+
+def in_processes(work: Callable[..., object], jobs: list[tuple[str, tuple]], workers: int,
+                 finished: Callable[[str], None],
+                 failed: Callable[[str, BaseException], None]) -> None:
+    """Calls ``work(*args)`` for each ``(name, args)`` of ``jobs`` in ``workers`` spawned
+    processes, and in this one ``finished(name)`` as each returns or ``failed(name, error)``
+    as each raises. A failed job does not stop the others (one run's error does not cost a
+    sweep its other runs); once all have ended, the first failure's exception is raised.
+
+    Interrupted (Ctrl-C, or SIGINT sent to this process alone), it cancels the jobs not yet
+    started, stops the running ones at once and raises :class:`KeyboardInterrupt`. A process
+    pool left to itself would first run every queued job (a whole sweep), since its workers
+    catch the interrupt of their current job and go on to the next. A run stopped so resumes
+    from its last finished round, as after any cut-off."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    errors: list[BaseException] = []
+    others = set(mp.active_children())  # a caller's own processes, left alone
     # spawn: neither torch's threads nor an OpenGL context survive a fork.
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_run_one, str(path), cfg): path for path, cfg in todo}
-        for future in as_completed(futures):
-            future.result()
-            clock.finished(futures[future].name)
+        try:
+            futures = {pool.submit(work, *args): name for name, args in jobs}
+            for future in as_completed(futures):
+                error = future.exception()
+                if error is None:
+                    finished(futures[future])
+                else:
+                    errors.append(error)
+                    failed(futures[future], error)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            running = [p for p in mp.active_children() if p not in others]  # the pool's
+            for process in running:
+                process.terminate()
+            for process in running:
+                process.join()
+            raise
+    if errors:
+        raise errors[0]
 
 
 def _ray(todo: list[tuple[Path, RunConfig]], address: str | None, clock: _Clock) -> None:
