@@ -427,9 +427,9 @@ def test_label_exports_frames_and_reads_the_corrections_back(house_walk, tmp_pat
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(labels_module, "write_json", interrupted)
-        with pytest.raises(KeyboardInterrupt):
-            main(["label", str(data), "--import", str(batch), "--as", "heldout",
-                  "--class-map", "sofa=cup"])
+        # The command says the interrupt in one line and exits 130 (as Ctrl-C would).
+        assert main(["label", str(data), "--import", str(batch), "--as", "heldout",
+                     "--class-map", "sofa=cup"]) == 130
     assert json.loads((data / "dataset.json").read_text()) == meta
     assert len(load_replay(data).heldout.labels[0].classes) == 1  # the first set, whole
     assert main(["label", str(data), "--import", str(batch), "--as", "heldout",
