@@ -106,7 +106,13 @@ def _runtime(path: Path, fmt: str) -> Callable[[Any], np.ndarray] | None:
     xml = path if path.suffix == ".xml" else next(iter(sorted(Path(path).glob("*.xml"))), None)
     if xml is None:
         return None
-    compiled = openvino.Core().compile_model(str(xml), "CPU")
+    # The file holds float32 weights, and the check is of the export, so it runs in float32:
+    # on a CPU with bfloat16 units (AVX512_BF16, AMX) OpenVINO would otherwise run in
+    # bfloat16 and move boxes near the confidence threshold.
+    from openvino.properties.hint import inference_precision
+
+    compiled = openvino.Core().compile_model(str(xml), "CPU",
+                                             {inference_precision: openvino.Type.f32})
     output = compiled.output(0)
 
     def forward(x):
