@@ -116,6 +116,17 @@ def test_an_interrupt_stops_the_running_jobs_and_cancels_the_queued_ones():
     assert set(mp.active_children()) <= others
 
 
+def test_an_interrupt_that_reaches_a_worker_first_stops_the_pool_too():
+    # Ctrl-C reaches every process of the terminal's group; a worker's run may raise first.
+    others = set(mp.active_children())
+    jobs = [("interrupted", ("raise KeyboardInterrupt",))]
+    jobs += [(f"job{i}", ("import time; time.sleep(120)",)) for i in range(3)]
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        in_processes(exec, jobs, 2, lambda name: None, lambda name, error: None)
+    assert time.monotonic() - started < 60 and set(mp.active_children()) <= others
+
+
 def test_an_interrupted_sweep_says_how_to_go_on(tmp_path, sweep_file, monkeypatch, capsys):
     import eal.experiments.sweep as sweep_module
     from eal.cli import main

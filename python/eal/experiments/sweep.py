@@ -287,6 +287,8 @@ def in_processes(work: Callable[..., object], jobs: list[tuple[str, tuple]], wor
             futures = {pool.submit(work, *args): name for name, args in jobs}
             for future in as_completed(futures):
                 error = future.exception()
+                if isinstance(error, KeyboardInterrupt):  # Ctrl-C reached a worker first
+                    raise error
                 if error is None:
                     finished(futures[future])
                 else:
