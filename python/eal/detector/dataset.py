@@ -18,6 +18,7 @@ __all__ = [
     "absent_classes",
     "dataset_class_counts",
     "dataset_class_frames",
+    "dataset_class_tally",
     "dataset_images",
     "extra_frame_count",
     "label_file",
