@@ -16,7 +16,14 @@ import pytest
 
 import eal
 from eal.experiments.report import make_report
-from eal.experiments.sweep import expand, in_processes, is_finished, load_sweep, run_sweep
+from eal.experiments.sweep import (
+    _stop,
+    expand,
+    in_processes,
+    is_finished,
+    load_sweep,
+    run_sweep,
+)
 
 pytest.importorskip("mujoco")
 pytest.importorskip("ultralytics")
@@ -335,3 +342,20 @@ def test_settings_added_later_keep_earlier_runs_names_and_resume(tmp_path):
     assert config_hash(other) != digest
     with pytest.raises(eal.InputError, match="retrain_interpolation"):
         check_same_config(tmp_path, other)
+
+
+def _hold_off_sigterm(ready) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    ready.set()
+    time.sleep(120)
+
+
+def test_a_worker_that_holds_off_sigterm_is_killed():
+    spawn = mp.get_context("spawn")
+    ready = spawn.Event()
+    process = spawn.Process(target=_hold_off_sigterm, args=(ready,))
+    process.start()
+    assert ready.wait(60)
+    started = time.monotonic()
+    _stop([process], grace_s=0.5)
+    assert process.exitcode == -signal.SIGKILL and time.monotonic() - started < 30

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from eal.config import (
     RUN_RECORD_KEYS,
@@ -28,6 +29,9 @@ from eal.config import (
 from eal.errors import InputError
 from eal.files import read_json
 from eal.run_dir import RunDir
+
+if TYPE_CHECKING:
+    from multiprocessing.process import BaseProcess
 
 __all__ = ["SweepSpec", "expand", "load_sweep", "run_sweep", "sweep_part"]
 
@@ -283,8 +287,10 @@ def in_processes(work: Callable[..., object], jobs: list[tuple[str, tuple]], wor
     others = set(mp.active_children())  # a caller's own processes, left alone
     # spawn: neither torch's threads nor an OpenGL context survive a fork.
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures: dict = {}
         try:
-            futures = {pool.submit(work, *args): name for name, args in jobs}
+            for name, args in jobs:
+                futures[pool.submit(work, *args)] = name
             for future in as_completed(futures):
                 error = future.exception()
                 if isinstance(error, KeyboardInterrupt):  # Ctrl-C reached a worker first
@@ -295,15 +301,26 @@ def in_processes(work: Callable[..., object], jobs: list[tuple[str, tuple]], wor
                     errors.append(error)
                     failed(futures[future], error)
         except KeyboardInterrupt:
-            pool.shutdown(wait=False, cancel_futures=True)
-            running = [p for p in mp.active_children() if p not in others]  # the pool's
-            for process in running:
-                process.terminate()
-            for process in running:
-                process.join()
+            pool.shutdown(wait=False, cancel_futures=True)  # the queued ones
+            _stop([p for p in mp.active_children() if p not in others])  # the pool's workers
             raise
     if errors:
         raise errors[0]
+
+
+def _stop(processes: list[BaseProcess], grace_s: float = 10.0) -> None:
+    """Terminates ``processes`` and returns once each has ended, killing any that outlast
+    ``grace_s`` (a run that holds off SIGTERM). It waits on each one's exit code rather than
+    joining it, since the pool's own thread joins them too: a process reaped by that thread
+    reads as still running here until that thread has noted its exit."""
+    for process in processes:
+        process.terminate()
+    deadline = time.monotonic() + grace_s
+    while running := [p for p in processes if p.exitcode is None]:
+        if time.monotonic() > deadline:
+            for process in running:
+                process.kill()
+        time.sleep(0.02)
 
 
 def _ray(todo: list[tuple[Path, RunConfig]], address: str | None, clock: _Clock) -> None:
