@@ -287,10 +287,8 @@ def in_processes(work: Callable[..., object], jobs: list[tuple[str, tuple]], wor
     others = set(mp.active_children())  # a caller's own processes, left alone
     # spawn: neither torch's threads nor an OpenGL context survive a fork.
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures: dict = {}
         try:
-            for name, args in jobs:
-                futures[pool.submit(work, *args)] = name
+            futures = {pool.submit(work, *args): name for name, args in jobs}
             for future in as_completed(futures):
                 error = future.exception()
                 if isinstance(error, KeyboardInterrupt):  # Ctrl-C reached a worker first
