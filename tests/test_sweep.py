@@ -295,15 +295,16 @@ def test_shipped_sweep_files_expand():
     pseudo = configs / "sweep-cpu-adapt-distill-background-pseudo.toml"
     _assert_same_runs_but(pseudo.with_name(pseudo.stem + "-missed-distilled.toml"), pseudo,
                           retrain_pseudo_label_missed="distill")
-    # ... and its Figure 5 twin: the background-only distillation's agents, both settings.
-    _assert_same_runs_but(configs / "sweep-cpu-agents-adapt-distill-background-pseudo-"
-                          "missed-distilled.toml",
-                          configs / "sweep-cpu-agents-adapt-distill-background.toml",
-                          retrain_pseudo_labels=1.0, retrain_pseudo_label_missed="distill")
     # ... and the same at alpha 0.25, the one setting changed.
     _assert_same_runs_but(configs / "sweep-cpu-adapt-distill-background-alpha025.toml",
                           configs / "sweep-cpu-adapt-distill-background.toml",
                           retrain_interpolation=0.25)
+    # Figure 5 with the pseudo-labels of the shown classes only: the background-only
+    # distillation's agents with both pseudo-label settings changed.
+    _assert_same_runs_but(configs / "sweep-cpu-agents-adapt-distill-background-pseudo-"
+                          "missed-distilled.toml",
+                          configs / "sweep-cpu-agents-adapt-distill-background.toml",
+                          retrain_pseudo_labels=1.0, retrain_pseudo_label_missed="distill")
     # The adaptation's sweep files: the same runs but for the detector's settings, the
     # Adaptive Prediction Discrepancy runs shared between each Figure 3 and Figure 5 file.
     for tag, alpha, ignore_absent in (("adapt", 0.35, False), ("adapt-absent", 0.35, True),
