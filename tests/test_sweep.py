@@ -265,7 +265,9 @@ def test_shipped_sweep_files_expand():
     # Every CPU sweep file reads, its detector settings checked (45 or 36 runs each).
     power = configs / "sweep-cpu-adapt-distill-background-power.toml"
     agents_more = configs / "sweep-cpu-agents-adapt-distill-background-seeds34.toml"
-    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power, agents_more}):
+    pseudo_more = configs / ("sweep-cpu-adapt-distill-background-pseudo-missed-distilled-"
+                             "seeds34.toml")
+    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power, agents_more, pseudo_more}):
         assert len(expand(load_sweep(path))) in (45, 36), path.name
     # Figures 3 and 5 with the background-only distillation on two more seeds, the Adaptive
     # runs of the second those of the first.
@@ -275,6 +277,10 @@ def test_shipped_sweep_files_expand():
     more, agents_five = expand(load_sweep(power)), expand(load_sweep(agents_more))
     assert len(more) == 30 and len(agents_five) == 24
     assert len({n for n, _ in agents_five} & {n for n, _ in more}) == 6
+    # ... and with the pseudo-labels of the shown classes only, Figure 3 on two more seeds.
+    _assert_more_seeds(pseudo_more, configs / "sweep-cpu-adapt-distill-background-pseudo-"
+                       "missed-distilled.toml", (3, 4))
+    assert len(expand(load_sweep(pseudo_more))) == 30
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
