@@ -373,3 +373,30 @@ def test_a_worker_that_holds_off_sigterm_is_killed():
     started = time.monotonic()
     _stop([process], grace_s=0.5)
     assert process.exitcode == -signal.SIGKILL and time.monotonic() - started < 30
+
+
+class _SlowToDie:
+    """A process double that ignores SIGTERM and reads as running for a few polls after
+    SIGKILL (as a killed process does until its exit is noted)."""
+
+    def __init__(self) -> None:
+        self.terminated, self.kills, self._polls_after_kill = 0, 0, 0
+
+    def terminate(self) -> None:
+        self.terminated += 1
+
+    def kill(self) -> None:
+        self.kills += 1
+
+    @property
+    def exitcode(self) -> int | None:
+        if not self.kills:
+            return None
+        self._polls_after_kill += 1
+        return -signal.SIGKILL if self._polls_after_kill > 5 else None
+
+
+def test_stop_kills_a_process_once_and_waits_for_its_exit():
+    process = _SlowToDie()
+    _stop([process], grace_s=0.0)
+    assert (process.terminated, process.kills, process.exitcode) == (1, 1, -signal.SIGKILL)

@@ -313,11 +313,12 @@ def _stop(processes: list[BaseProcess], grace_s: float = 10.0) -> None:
     reads as still running here until that thread has noted its exit."""
     for process in processes:
         process.terminate()
-    deadline = time.monotonic() + grace_s
+    deadline, killed = time.monotonic() + grace_s, False
     while running := [p for p in processes if p.exitcode is None]:
-        if time.monotonic() > deadline:
-            for process in running:
+        if not killed and time.monotonic() > deadline:
+            for process in running:  # once: a killed process only has its exit left to note
                 process.kill()
+            killed = True
         time.sleep(0.02)
 
 
