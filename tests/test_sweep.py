@@ -267,7 +267,10 @@ def test_shipped_sweep_files_expand():
     agents_more = configs / "sweep-cpu-agents-adapt-distill-background-seeds34.toml"
     pseudo_more = configs / ("sweep-cpu-adapt-distill-background-pseudo-missed-distilled-"
                              "seeds34.toml")
-    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - {power, agents_more, pseudo_more}):
+    pseudo_agents_more = configs / ("sweep-cpu-agents-adapt-distill-background-pseudo-"
+                                    "missed-distilled-seeds34.toml")
+    more_seeds = {power, agents_more, pseudo_more, pseudo_agents_more}
+    for path in sorted(set(configs.glob("sweep-cpu*.toml")) - more_seeds):
         assert len(expand(load_sweep(path))) in (45, 36), path.name
     # Figures 3 and 5 with the background-only distillation on two more seeds, the Adaptive
     # runs of the second those of the first.
@@ -281,6 +284,13 @@ def test_shipped_sweep_files_expand():
     _assert_more_seeds(pseudo_more, configs / "sweep-cpu-adapt-distill-background-pseudo-"
                        "missed-distilled.toml", (3, 4))
     assert len(expand(load_sweep(pseudo_more))) == 30
+    # ... and Figure 5, its Adaptive runs those of Figure 3's file.
+    _assert_more_seeds(pseudo_agents_more, configs / "sweep-cpu-agents-adapt-distill-"
+                       "background-pseudo-missed-distilled.toml", (3, 4))
+    pseudo_five, pseudo_agents_five = (expand(load_sweep(pseudo_more)),
+                                       expand(load_sweep(pseudo_agents_more)))
+    assert len(pseudo_agents_five) == 24
+    assert len({n for n, _ in pseudo_agents_five} & {n for n, _ in pseudo_five}) == 6
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
     # Distillation at its own alpha: the same runs, one setting changed.
