@@ -283,13 +283,12 @@ def test_shipped_sweep_files_expand():
     # ... and with the pseudo-labels of the shown classes only, Figure 3 on two more seeds.
     _assert_more_seeds(pseudo_more, configs / "sweep-cpu-adapt-distill-background-pseudo-"
                        "missed-distilled.toml", (3, 4))
-    assert len(expand(load_sweep(pseudo_more))) == 30
     # ... and Figure 5, its Adaptive runs those of Figure 3's file.
     _assert_more_seeds(pseudo_agents_more, configs / "sweep-cpu-agents-adapt-distill-"
                        "background-pseudo-missed-distilled.toml", (3, 4))
     pseudo_five, pseudo_agents_five = (expand(load_sweep(pseudo_more)),
                                        expand(load_sweep(pseudo_agents_more)))
-    assert len(pseudo_agents_five) == 24
+    assert len(pseudo_five) == 30 and len(pseudo_agents_five) == 24
     assert len({n for n, _ in pseudo_agents_five} & {n for n, _ in pseudo_five}) == 6
     distilled = expand(load_sweep(configs / "sweep-cpu-adapt-distill.toml"))
     assert {cfg.detector.retrain_distill_absent_classes for _, cfg in distilled} == {True}
