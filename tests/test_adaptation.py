@@ -94,16 +94,15 @@ def test_class_rows_are_the_heads_class_logits_and_bad_inputs_are_refused():
 
 
 def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
-    from eal.detector.dataset import dataset_class_counts, dataset_class_frames, dataset_class_tally
+    from eal.detector.dataset import dataset_class_counts, dataset_class_tally
 
     data = one_box_dataset(tmp_path / "d", 3, cls=1)
     assert dataset_class_counts(data, 2).tolist() == [0, 3]
-    assert dataset_class_frames(data, 2).tolist() == [0, 3]
+    assert dataset_class_tally(data, 2)[1].tolist() == [0, 3]
     # One more frame with two boxes of class 1 and one of 0: boxes count each, frames once.
     (tmp_path / "d" / "labels" / "two.txt").write_text(
         "1 0.2 0.2 0.1 0.1\n1 0.7 0.7 0.1 0.1\n0 0.5 0.5 0.1 0.1\n")
     assert dataset_class_counts(data, 2).tolist() == [1, 5]
-    assert dataset_class_frames(data, 2).tolist() == [1, 4]
     boxes, frames = dataset_class_tally(data, 2)
     assert (boxes.tolist(), frames.tolist()) == ([1, 5], [1, 4])
     assert boxes.dtype == frames.dtype == np.int64
@@ -111,7 +110,7 @@ def test_the_class_counts_of_a_dataset_and_a_bad_label(tmp_path):
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
         dataset_class_counts(data, 2)
     with pytest.raises(eal.InputError, match=r"bad\.txt.*not a class"):
-        dataset_class_frames(data, 2)
+        dataset_class_tally(data, 2)
     with pytest.raises(eal.InputError, match=r"neither an images folder nor a train\.txt"):
         dataset_class_counts(tmp_path / "data.yaml", 2)
 

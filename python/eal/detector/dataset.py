@@ -17,7 +17,6 @@ __all__ = [
     "PretrainingSet",
     "absent_classes",
     "dataset_class_counts",
-    "dataset_class_frames",
     "dataset_class_tally",
     "dataset_images",
     "extra_frame_count",
@@ -184,16 +183,6 @@ def dataset_class_counts(data_yaml: Path, classes: int) -> np.ndarray:
         InputError: as :func:`dataset_class_tally`.
     """
     return dataset_class_tally(data_yaml, classes)[0]
-
-
-def dataset_class_frames(data_yaml: Path, classes: int) -> np.ndarray:
-    """On how many frames of a YOLO dataset eal wrote each class has a box: int64
-    ``(classes,)``, the second of :func:`dataset_class_tally`.
-
-    Raises:
-        InputError: as :func:`dataset_class_tally`.
-    """
-    return dataset_class_tally(data_yaml, classes)[1]
 
 
 def absent_classes(data_yaml: Path, classes: int) -> list[int]:
