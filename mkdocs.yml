@@ -21,7 +21,9 @@ nav:
       - Replay datasets: replay-format.md
       - "From your robot's bag": robot-bags.md
       - The paper's presets on a GPU: gpu.md
-  - Results: results-cpu.md
+  - Results:
+      - At a glance: results.md
+      - On the CPU, in full: results-cpu.md
   - Differences from the paper: differences.md
   - Benchmarks: benchmarks.md
   - Design: design.md

@@ -54,8 +54,9 @@ def test_the_reference_covers_the_native_stubs(site):
 
 
 def test_every_table_of_the_results_quotes_its_source_files():
-    """scripts/doc_numbers.py: each decimal number in docs/results-cpu.md's tables is a value
-    of the CSV/JSON file its table names, rounded as shown; a table without sources fails."""
+    """scripts/doc_numbers.py: each decimal number in docs/results-cpu.md's and
+    docs/results.md's tables is a value of the CSV/JSON files its table names, rounded as
+    shown; a table without sources fails."""
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import doc_numbers
@@ -65,6 +66,10 @@ def test_every_table_of_the_results_quotes_its_source_files():
     assert doc_numbers.check(document) == []
     tables = doc_numbers._tables(document.read_text().splitlines())
     assert len(tables) >= 10 and all(sources for _, sources, _ in tables)
+    # The summary page: every table names its sources and agrees with them.
+    summary = ROOT / "docs" / "results.md"
+    assert doc_numbers.check(summary) == []
+    assert doc_numbers.sourced_tables(summary) >= 4
     # The benchmarks: every table that names its source files agrees with them (those kept
     # in no file, such as a run's console or an earlier version's timings, are not checked).
     benchmarks = ROOT / "docs" / "benchmarks.md"
