@@ -5,12 +5,12 @@ above it) by a comment naming its sources, paths relative to the document's fold
 
     <!-- numbers: results-cpu/adapt/targets.json results-cpu/adapt/map50_by_round.csv -->
 
-Each decimal number of the table's body (``0.612``, ``+0.080``, ``[0.511, 0.557]``, ``53.7``)
-must then be a value of one of those files rounded to the digits shown: a CSV's cells, a JSON
-file's numbers at any depth, or a Markdown file's numbers. A number shown as a percentage of
-a fraction in the source (``67.1`` for 0.671), or in milliseconds for seconds (``15.7`` for
-0.0157), counts too; signs are compared as shown, with
-the magnitude accepted as well (a loss written as a positive "lose 0.188").
+Each decimal number of the table's body (``0.612``, ``+0.080``, ``[0.511, 0.557]``, ``53.7``,
+a ratio ``1.29x``) must then be a value of one of those files rounded to the digits shown: a
+CSV's cells, a JSON file's numbers at any depth, or a Markdown file's numbers. A number shown
+as a percentage of a fraction in the source (``67.1`` for 0.671), or in milliseconds for
+seconds (``15.7`` for 0.0157), counts too; signs are compared as shown, with the magnitude
+accepted as well (a loss written as a positive "lose 0.188").
 
     python scripts/doc_numbers.py [--sourced-only] docs/results-cpu.md [more.md ...]
 
@@ -29,7 +29,9 @@ from functools import cache
 from pathlib import Path
 
 SOURCES = re.compile(r"<!--\s*numbers:\s*(.*?)\s*-->")
-DECIMAL = re.compile(r"(?<![\w.])[-+−]?\d+\.\d+(?![\w.])")
+# A ratio written with its unit (``1.29x``) is a number too; other letters glued to digits
+# (``v5u``, ``1e-3``, ``h1000``) are not.
+DECIMAL = re.compile(r"(?<![\w.])[-+−]?\d+\.\d+(?=x\b|(?![\w.]))")
 FLOAT_TEXT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 

@@ -92,6 +92,13 @@ def test_the_number_check_catches_a_wrong_number(tmp_path):
     assert "0.679 is in none of" in doc_numbers.check(doc)[0]
     doc.write_text("| method | IQM |\n| --- | --- |\n| Random | 0.678 |\n")
     assert "without a" in doc_numbers.check(doc)[0]
+    # A ratio with its unit is checked as well.
+    (tmp_path / "cost.json").write_text('{"cpu_ratio": 1.2897}')
+    doc.write_text("<!-- numbers: cost.json -->\n| run | CPU time |\n| --- | --- |\n"
+                   "| recipe | 1.29x |\n")
+    assert doc_numbers.check(doc) == []
+    doc.write_text(doc.read_text().replace("1.29x", "1.31x"))
+    assert "1.31 is in none of" in doc_numbers.check(doc)[0]
 
 
 @pytest.mark.slow
