@@ -30,7 +30,7 @@ from pathlib import Path
 
 SOURCES = re.compile(r"<!--\s*numbers:\s*(.*?)\s*-->")
 # A ratio written with its unit (``1.29x``) is a number too; other letters glued to digits
-# (``v5u``, ``1e-3``, ``h1000``) are not.
+# (``1.5e-3``, ``0.35a``) are not.
 DECIMAL = re.compile(r"(?<![\w.])[-+−]?\d+\.\d+(?=x\b|(?![\w.]))")
 FLOAT_TEXT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
