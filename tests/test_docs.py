@@ -101,6 +101,43 @@ def test_the_number_check_catches_a_wrong_number(tmp_path):
     assert "1.31 is in none of" in doc_numbers.check(doc)[0]
 
 
+def test_the_number_check_holds_each_cell_to_the_files_tied_to_it(tmp_path):
+    """A source tied to a column, a row or a cell (``c2=``, ``r1=``, ``r1c2=``), or to a key
+    path of a JSON file (``#a.b``), is the only one its numbers are checked against: a number
+    that is another column's value fails."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import doc_numbers
+    finally:
+        sys.path.pop(0)
+    (tmp_path / "a.csv").write_text("method,iqm\nrandom,0.678\n")
+    (tmp_path / "b.json").write_text('{"loss": {"mean": 0.201}, "per_run": [0.177]}')
+    header = "| method | protocol | adapted |\n| --- | --- | --- |\n"
+    doc = tmp_path / "doc.md"
+
+    def problems(sources: str, row: str) -> list[str]:
+        doc.write_text(f"<!-- numbers: {sources} -->\n{header}{row}\n")
+        return doc_numbers.check(doc)
+
+    right = "| Random | 0.678 | 0.201 |"
+    swapped = "| Random | 0.201 | 0.678 |"
+    assert problems("a.csv b.json", swapped) == []  # untied: any file's value passes
+    assert problems("c2=a.csv c3=b.json", right) == []
+    assert "c2's" in problems("c2=a.csv c3=b.json", swapped)[0]
+    assert problems("r1=a.csv c3=b.json", right)[0].startswith(f"{doc}:4: 0.201")
+    assert problems("c2=a.csv r1c3=b.json", right) == []
+    # A key path keeps only the numbers under it.
+    assert problems("c2=a.csv c3=b.json#loss", right) == []
+    other_key = "| Random | 0.678 | 0.177 |"
+    assert "0.177 is in none" in problems("c2=a.csv c3=b.json#loss", other_key)[0]
+    assert "no key 'lost'" in problems("c2=a.csv c3=b.json#lost", right)[0]
+    assert "JSON file only" in problems("c2=a.csv#x c3=b.json", right)[0]
+    # --columns names the one file each column's numbers come from.
+    doc.write_text(f"<!-- numbers: a.csv b.json -->\n{header}{right}\n")
+    assert [(g, c) for _, g, c in doc_numbers.column_covers(doc)] == [
+        ("c2", ["a.csv"]), ("c3", ["b.json"]), ("r1", ["a.csv", "b.json"])]
+
+
 @pytest.mark.slow
 def test_the_documented_run_path_is_what_a_run_executes():
     """docs/design.md §7 names the modules one eal run goes through: a traced tiny run (in a
