@@ -138,6 +138,40 @@ def test_the_number_check_holds_each_cell_to_the_files_tied_to_it(tmp_path):
         ("c2", ["a.csv"]), ("c3", ["b.json"]), ("r1", ["a.csv", "b.json"])]
 
 
+# "docs/results-cpu.md, *Alpha 0.25*" or "benchmarks.md, *The adaptation recipe*": a page and
+# one of its sections, named in prose (a comment's "#" at a line break is part of the prose).
+_SECTION_REFERENCE = re.compile(r"\b((?:docs/)?[\w-]+\.md)\)?,?\s+[*\"]([^*\"]+)[*\"]")
+
+
+def _section_titles(page: Path) -> list[str]:
+    """A page's headings and bold paragraph lead-ins, lower-case, spaces collapsed."""
+    text = page.read_text()
+    titles = re.findall(r"^#+\s+(.+)$", text, re.M) + re.findall(r"\*\*([^*]+)\*\*", text)
+    return [" ".join(t.split()).lower() for t in titles]
+
+
+def test_every_section_named_in_prose_is_on_its_page():
+    """Where a doc, docstring or config names a section of a page in words ("docs/X.md,
+    *Section*"), that page has a heading or a bold paragraph starting so: a section moved to
+    another page or renamed fails here (links with an anchor are mkdocs' to check)."""
+    pages = {p.name: _section_titles(p) for p in (ROOT / "docs").glob("*.md")}
+    files = [ROOT / "README.md", *(ROOT / "docs").glob("*.md"),
+             *(ROOT / "python").rglob("*.py"), *(ROOT / "benches").glob("*.py"),
+             *(ROOT / "scripts").glob("*.py"), *(ROOT / "configs").glob("*.toml")]
+    checked, stale = 0, []
+    for path in files:
+        prose = re.sub(r"\n[ \t]*#+[ \t]*", "\n", path.read_text())
+        for match in _SECTION_REFERENCE.finditer(prose):
+            page = Path(match.group(1)).name
+            if page not in pages:
+                continue
+            section = " ".join(match.group(2).split()).lower()
+            checked += 1
+            if not any(title.startswith(section) for title in pages[page]):
+                stale.append(f"{path.relative_to(ROOT)}: {page}, *{match.group(2)}*")
+    assert checked >= 20 and not stale, stale
+
+
 @pytest.mark.slow
 def test_the_documented_run_path_is_what_a_run_executes():
     """docs/design.md §7 names the modules one eal run goes through: a traced tiny run (in a
