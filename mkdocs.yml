@@ -23,7 +23,9 @@ nav:
       - The paper's presets on a GPU: gpu.md
   - Results:
       - At a glance: results.md
-      - On the CPU, in full: results-cpu.md
+      - "On the CPU: the paper's protocol": results-cpu.md
+      - "On the CPU: the adaptations": results-adaptations.md
+      - How they were made: results-provenance.md
   - Differences from the paper: differences.md
   - Benchmarks: benchmarks.md
   - Design: design.md

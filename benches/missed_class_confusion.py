@@ -11,7 +11,7 @@ agent, the scores and a user see; mAP50 ranks predictions down to 0.001). A box 
 *kept* when a prediction of its class overlaps it at IoU >= 0.5 (as AP50 counts it found),
 *relabelled* when none does but a prediction of another class does (the class of the
 best-overlapping one is recorded, and whether the annotations show it), and *lost* otherwise.
-The figures of docs/results-cpu.md ("Where the missed classes go") come from this script.
+The figures of docs/results-adaptations.md ("Where the missed classes go") come from this script.
 """
 
 from __future__ import annotations

@@ -54,18 +54,19 @@ def test_the_reference_covers_the_native_stubs(site):
 
 
 def test_every_table_of_the_results_quotes_its_source_files():
-    """scripts/doc_numbers.py: each decimal number in docs/results-cpu.md's and
-    docs/results.md's tables is a value of the CSV/JSON files its table names, rounded as
-    shown; a table without sources fails."""
+    """scripts/doc_numbers.py: each decimal number in the results pages' tables
+    (docs/results-cpu.md, results-adaptations.md, results.md) is a value of the CSV/JSON
+    files its table names, rounded as shown; a table without sources fails."""
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import doc_numbers
     finally:
         sys.path.pop(0)
-    document = ROOT / "docs" / "results-cpu.md"
-    assert doc_numbers.check(document) == []
-    tables = doc_numbers._tables(document.read_text().splitlines())
-    assert len(tables) >= 10 and all(sources for _, sources, _ in tables)
+    for page, at_least in (("results-cpu.md", 10), ("results-adaptations.md", 25)):
+        document = ROOT / "docs" / page
+        assert doc_numbers.check(document) == []
+        tables = doc_numbers._tables(document.read_text().splitlines())
+        assert len(tables) >= at_least and all(sources for _, sources, _ in tables), page
     # The summary page: every table names its sources and agrees with them.
     summary = ROOT / "docs" / "results.md"
     assert doc_numbers.check(summary) == []
@@ -138,16 +139,19 @@ def test_the_number_check_holds_each_cell_to_the_files_tied_to_it(tmp_path):
         ("c2", ["a.csv"]), ("c3", ["b.json"]), ("r1", ["a.csv", "b.json"])]
 
 
-# "docs/results-cpu.md, *Alpha 0.25*" or "benchmarks.md, *The adaptation recipe*": a page and
+# "docs/results-cpu.md, *Alpha 0.25*", "benchmarks.md, *The adaptation recipe*" or
+# "docs/results-cpu.md ("What orders every method")": a page and
 # one of its sections, named in prose (a comment's "#" at a line break is part of the prose).
-_SECTION_REFERENCE = re.compile(r"\b((?:docs/)?[\w-]+\.md)\)?,?\s+[*\"]([^*\"]+)[*\"]")
+_SECTION_REFERENCE = re.compile(r"\b((?:docs/)?[\w-]+\.md)\)?,?\s+\(?[*\"]([^*\"]+)[*\"]")
 
 
 def _section_titles(page: Path) -> list[str]:
-    """A page's headings and bold paragraph lead-ins, lower-case, spaces collapsed."""
+    """A page's headings and bold paragraph lead-ins, lower-case, spaces collapsed, without
+    code marks or a section number ("7. ")."""
     text = page.read_text()
     titles = re.findall(r"^#+\s+(.+)$", text, re.M) + re.findall(r"\*\*([^*]+)\*\*", text)
-    return [" ".join(t.split()).lower() for t in titles]
+    return [re.sub(r"^\d+\.\s*", "", " ".join(t.replace("`", "").split()).lower())
+            for t in titles]
 
 
 def test_every_section_named_in_prose_is_on_its_page():
