@@ -105,6 +105,18 @@ def _source_values(document: Path, rel: str) -> tuple[float, ...]:
     return _values((document.parent / path).resolve(), selector)
 
 
+def _readable(document: Path, rel: str) -> bool:
+    """Whether a source exists and its key path, if any, is in it (:func:`check` says why
+    not)."""
+    if not (document.parent / rel.split("#")[0]).is_file():
+        return False
+    try:
+        _source_values(document, rel)
+    except ValueError:
+        return False
+    return True
+
+
 def _matches(shown: str, values: list[float]) -> bool:
     digits = len(shown.split(".")[1])
     number = float(shown.replace("−", "-"))
@@ -211,7 +223,7 @@ def column_covers(document: Path) -> list[tuple[int, str, list[str]]]:
     out = []
     for line_no, sources, body in _tables(document.read_text().splitlines()):
         untied = [rel for tie, rel in map(_tie_of, sources)
-                  if tie is None and (document.parent / rel.split("#")[0]).is_file()]
+                  if tie is None and _readable(document, rel)]
         if len(untied) < 2:
             continue
         groups: dict[str, list[str]] = {}
