@@ -41,6 +41,7 @@ import json
 import math
 import re
 import sys
+from collections.abc import Sequence
 from functools import cache
 from pathlib import Path
 
@@ -105,19 +106,19 @@ def _source_values(document: Path, rel: str) -> tuple[float, ...]:
     return _values((document.parent / path).resolve(), selector)
 
 
-def _readable(document: Path, rel: str) -> bool:
-    """Whether a source exists and its key path, if any, is in it (:func:`check` says why
-    not)."""
-    if not (document.parent / rel.split("#")[0]).is_file():
-        return False
+def _source_problem(document: Path, rel: str) -> str | None:
+    """What keeps a source named in ``document`` from being read, worded to follow "source
+    PATH" (" does not exist", ": no key ..."), or None when it can be read."""
+    if not (document.parent / rel.partition("#")[0]).is_file():
+        return " does not exist"
     try:
         _source_values(document, rel)
-    except ValueError:
-        return False
-    return True
+    except ValueError as error:
+        return f": {error}"
+    return None
 
 
-def _matches(shown: str, values: list[float]) -> bool:
+def _matches(shown: str, values: Sequence[float]) -> bool:
     digits = len(shown.split(".")[1])
     number = float(shown.replace("−", "-"))
     tolerance = 0.5 * 10 ** -digits + 1e-9
@@ -190,24 +191,21 @@ def check(document: Path, require_sources: bool = True) -> list[str]:
         tied: dict[str, list[str]] = {}
         for token in sources:
             tie, rel = _tie_of(token)
-            if not (document.parent / rel.split("#")[0]).is_file():
-                problems.append(f"{document}:{line_no}: source {rel} does not exist")
-                continue
-            try:
-                _source_values(document, rel)
-            except ValueError as error:
-                problems.append(f"{document}:{line_no}: source {rel}: {error}")
-                continue
-            if tie is None:
+            problem = _source_problem(document, rel)
+            if problem is not None:
+                problems.append(f"{document}:{line_no}: source {rel}{problem}")
+            elif tie is None:
                 untied.append(rel)
             else:
                 tied.setdefault(tie, []).append(rel)
+        # The values each set of files holds, gathered once a table, not once a number.
+        pooled = {tie: [v for rel in named for v in _source_values(document, rel)]
+                  for tie, named in [(None, untied), *tied.items()]}
         for i, column, shown in numbers:
             tie = next((t for t in (f"r{i + 1}c{column}", f"r{i + 1}", f"c{column}")
                         if t in tied), None)
             named = tied[tie] if tie else untied
-            values = [v for rel in named for v in _source_values(document, rel)]
-            if not _matches(shown, values):
+            if not _matches(shown, pooled[tie]):
                 where = f"{tie}'s " if tie else ""
                 problems.append(f"{document}:{line_no + 2 + i}: {shown} is in none of "
                                 f"{where}{named}")
@@ -223,7 +221,7 @@ def column_covers(document: Path) -> list[tuple[int, str, list[str]]]:
     out = []
     for line_no, sources, body in _tables(document.read_text().splitlines()):
         untied = [rel for tie, rel in map(_tie_of, sources)
-                  if tie is None and _readable(document, rel)]
+                  if tie is None and _source_problem(document, rel) is None]
         if len(untied) < 2:
             continue
         groups: dict[str, list[str]] = {}
@@ -234,7 +232,7 @@ def column_covers(document: Path) -> list[tuple[int, str, list[str]]]:
                     groups.setdefault(f"r{i + 1}", []).append(n)
         for group, shown in sorted(groups.items(), key=lambda g: (g[0][0], int(g[0][1:]))):
             holders = {rel: {n for n in set(shown)
-                             if _matches(n, list(_source_values(document, rel)))}
+                             if _matches(n, _source_values(document, rel))}
                        for rel in untied}
             left = set().union(*holders.values())
             cover: list[str] = []

@@ -53,15 +53,21 @@ def test_the_reference_covers_the_native_stubs(site):
     assert public and not missing, missing
 
 
-def test_every_table_of_the_results_quotes_its_source_files():
-    """scripts/doc_numbers.py: each decimal number in the results pages' tables
-    (docs/results-cpu.md, results-adaptations.md, results.md) is a value of the CSV/JSON
-    files its table names, rounded as shown; a table without sources fails."""
+def _doc_numbers():
+    """scripts/doc_numbers.py as a module (scripts/ is not a package)."""
     sys.path.insert(0, str(ROOT / "scripts"))
     try:
         import doc_numbers
     finally:
         sys.path.pop(0)
+    return doc_numbers
+
+
+def test_every_table_of_the_results_quotes_its_source_files():
+    """scripts/doc_numbers.py: each decimal number in the results pages' tables
+    (docs/results-cpu.md, results-adaptations.md, results.md) is a value of the CSV/JSON
+    files its table names, rounded as shown; a table without sources fails."""
+    doc_numbers = _doc_numbers()
     for page, at_least in (("results-cpu.md", 10), ("results-adaptations.md", 25)):
         document = ROOT / "docs" / page
         assert doc_numbers.check(document) == []
@@ -79,11 +85,7 @@ def test_every_table_of_the_results_quotes_its_source_files():
 
 
 def test_the_number_check_catches_a_wrong_number(tmp_path):
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import doc_numbers
-    finally:
-        sys.path.pop(0)
+    doc_numbers = _doc_numbers()
     (tmp_path / "src.csv").write_text("method,iqm\nrandom,0.6784\n")
     doc = tmp_path / "doc.md"
     doc.write_text("<!-- numbers: src.csv -->\n| method | IQM |\n| --- | --- |\n"
@@ -106,11 +108,7 @@ def test_the_number_check_holds_each_cell_to_the_files_tied_to_it(tmp_path):
     """A source tied to a column, a row or a cell (``c2=``, ``r1=``, ``r1c2=``), or to a key
     path of a JSON file (``#a.b``), is the only one its numbers are checked against: a number
     that is another column's value fails."""
-    sys.path.insert(0, str(ROOT / "scripts"))
-    try:
-        import doc_numbers
-    finally:
-        sys.path.pop(0)
+    doc_numbers = _doc_numbers()
     (tmp_path / "a.csv").write_text("method,iqm\nrandom,0.678\n")
     (tmp_path / "b.json").write_text('{"loss": {"mean": 0.201}, "per_run": [0.177]}')
     header = "| method | protocol | adapted |\n| --- | --- | --- |\n"
